@@ -1,0 +1,1 @@
+//! Placeholder: filled in by the selector work (SPEC §5–7).

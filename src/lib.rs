@@ -1,0 +1,10 @@
+//! adp: Action-aware Dynamic Pruning of visual tokens for Vision-Language-Action policies.
+//!
+//! This umbrella crate re-exports the workspace's crates so that cross-crate tests and
+//! benchmarks have one place to import from:
+//! - [`core`] (`adp-core`): kinematics, motion, gate rules, token scoring and selection,
+//!   and the FLOPs cost model;
+//! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers.
+
+pub use adp_core as core;
+pub use adp_log as log;
