@@ -14,9 +14,18 @@
 //!
 //! The behaviour follows the project's SPEC (sections are cited as "SPEC §n").
 
+pub mod config;
+pub mod decision;
 pub mod error;
 pub mod flops;
+pub mod gate;
+pub mod kinematics;
+pub mod motion;
+pub mod rule;
 pub mod score;
 pub mod select;
 
+pub use config::{Config, GateConfig};
+pub use decision::{Decision, Reason, State, Thresholds};
 pub use error::{Error, Result};
+pub use gate::Gate;

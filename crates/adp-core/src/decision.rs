@@ -1,0 +1,180 @@
+//! What the gate decides: a window's vision [`State`], and the [`Decision`] record that
+//! says why (SPEC §4).
+
+use serde::{Deserialize, Serialize};
+
+/// Whether a window runs with full vision or with pruned vision tokens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum State {
+    /// Every vision token.
+    #[default]
+    Full,
+    /// The selector's top share of vision tokens.
+    Pruned,
+}
+
+impl State {
+    /// `"full"` or `"pruned"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            State::Full => "full",
+            State::Pruned => "pruned",
+        }
+    }
+
+    /// Whether this is [`State::Pruned`].
+    pub fn is_pruned(self) -> bool {
+        self == State::Pruned
+    }
+}
+
+impl std::fmt::Display for State {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for State {
+    type Err = crate::Error;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        match s {
+            "full" => Ok(State::Full),
+            "pruned" => Ok(State::Pruned),
+            other => Err(crate::Error::Value {
+                name: "state",
+                message: format!("expected \"full\" or \"pruned\", got {other:?}"),
+            }),
+        }
+    }
+}
+
+/// Why a decision came out as it did (SPEC §4 names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// One of the first `cold_start` windows: full.
+    ColdStart,
+    /// The rule has too few deltas and answered the initial state.
+    InsufficientHistory,
+    /// δ reached the upper threshold: pruned.
+    Above,
+    /// δ fell below the lower threshold: full.
+    Below,
+    /// Between the extrema; the previous state was kept.
+    MiddleHold,
+    /// Between the extrema; pruned.
+    MiddlePrune,
+    /// The rule said pruned, but the pruned streak had reached its limit: full.
+    StreakReset,
+    /// The window's input held NaN or ±Inf: full, and δ kept out of the history.
+    InvalidInput,
+    /// A baseline rule (`always`, `never`, `periodic`, `random`) answered.
+    Baseline,
+}
+
+impl Reason {
+    /// All reasons, in SPEC order.
+    pub const ALL: [Reason; 9] = [
+        Reason::ColdStart,
+        Reason::InsufficientHistory,
+        Reason::Above,
+        Reason::Below,
+        Reason::MiddleHold,
+        Reason::MiddlePrune,
+        Reason::StreakReset,
+        Reason::InvalidInput,
+        Reason::Baseline,
+    ];
+
+    /// The SPEC name, e.g. `"streak_reset"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::ColdStart => "cold_start",
+            Reason::InsufficientHistory => "insufficient_history",
+            Reason::Above => "above",
+            Reason::Below => "below",
+            Reason::MiddleHold => "middle_hold",
+            Reason::MiddlePrune => "middle_prune",
+            Reason::StreakReset => "streak_reset",
+            Reason::InvalidInput => "invalid_input",
+            Reason::Baseline => "baseline",
+        }
+    }
+}
+
+impl std::fmt::Display for Reason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Reason {
+    type Err = crate::Error;
+    fn from_str(s: &str) -> crate::Result<Self> {
+        Reason::ALL
+            .into_iter()
+            .find(|r| r.as_str() == s)
+            .ok_or_else(|| crate::Error::Value {
+                name: "reason",
+                message: format!("unknown reason {s:?}"),
+            })
+    }
+}
+
+/// The thresholds δ was compared with; each is `None` when the rule has none.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Thresholds {
+    /// The cumulative mean (`mean` rule).
+    pub mean: Option<f64>,
+    /// The exponential moving average `m_i` (`ema` rule).
+    pub ema: Option<f64>,
+    /// `max(P)` over the previous deltas (`extrema` rule).
+    pub max: Option<f64>,
+    /// `min(P)` over the previous deltas (`extrema` rule).
+    pub min: Option<f64>,
+}
+
+impl Thresholds {
+    /// The threshold above which δ prunes: `max`, else `ema`, else `mean`.
+    pub fn upper(&self) -> Option<f64> {
+        self.max.or(self.ema).or(self.mean)
+    }
+
+    /// The threshold below which δ keeps full vision: `min`, else `ema`, else `mean`.
+    pub fn lower(&self) -> Option<f64> {
+        self.min.or(self.ema).or(self.mean)
+    }
+}
+
+/// One gate decision: the state of window `window`, made when window `window − 1` closed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// The 1-based number of the window this state is for (the *next* window).
+    pub window: u64,
+    /// The state window `window` runs with.
+    pub state: State,
+    /// Why.
+    pub reason: Reason,
+    /// The motion δ of window `window − 1`; `None` when its input was invalid.
+    pub delta: Option<f64>,
+    /// The thresholds δ was compared with.
+    pub thresholds: Thresholds,
+    /// The rule's raw answer before cold start and reset; `None` when the rule was not
+    /// consulted (invalid input).
+    pub raw: Option<State>,
+    /// Consecutive pruned decisions up to and including this one.
+    pub streak: u32,
+}
+
+impl Decision {
+    /// The window whose motion this decision was made from (`window − 1`).
+    pub fn closed_window(&self) -> u64 {
+        self.window.saturating_sub(1)
+    }
+
+    /// Whether the next window runs pruned.
+    pub fn is_pruned(&self) -> bool {
+        self.state.is_pruned()
+    }
+}

@@ -1,0 +1,347 @@
+//! The gate: motion → rule → cold start, consecutive-prune reset, fail-safe (SPEC §4).
+//!
+//! After window `i` closes the gate computes its motion `δ_i` and decides `s_{i+1}`:
+//!
+//! 1. **fail-safe**: NaN or ±Inf in the window's actions or positions → full,
+//!    [`Reason::InvalidInput`]; δ stays out of the history and the pruned streak ends;
+//! 2. the **rule** answers from the δ history ([`crate::rule`]);
+//! 3. **cold start**: windows `1 … cold_start` are full ([`Reason::ColdStart`]);
+//! 4. **consecutive-prune reset** with limit `m`: when the rule says pruned and the
+//!    streak of pruned decisions already is `m`, the decision becomes full
+//!    ([`Reason::StreakReset`]) and the streak returns to 0; any full decision resets it.
+//!    The streak starts at 1 when window 1 runs pruned.
+//!
+//! Two sources of motion: **commanded** ([`Gate::step`]: a chunk of `ω × 7` actions through
+//! forward kinematics) and **observed** ([`Gate::observe`] once at the window's start and
+//! after each executed action, then [`Gate::close_window`]). Either works with any preset.
+//!
+//! ```
+//! use adp_core::{Gate, GateConfig, State};
+//!
+//! let mut gate = Gate::new(GateConfig::preset("paper")?)?;
+//! assert_eq!(gate.state(), State::Full); // window 1
+//! let chunk = [[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8].concat();
+//! let decision = gate.step(&chunk)?;
+//! assert_eq!(decision.window, 2);
+//! assert_eq!(decision.state, State::Full); // cold start
+//! # Ok::<(), adp_core::Error>(())
+//! ```
+//!
+//! A gate allocates nothing per window once warm, is `Clone + Send`, and its whole state
+//! serialises (serde), so an episode can be checkpointed and resumed.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::GateConfig;
+use crate::decision::{Decision, Reason, State, Thresholds};
+use crate::kinematics::{ACTION_DIM, Kinematics, Pose};
+use crate::motion::{Distance, Motion, WindowMotion, norm3};
+use crate::rule::RuleState;
+use crate::{Error, Result};
+
+/// The ADP gate for one episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Gate {
+    config: GateConfig,
+    kinematics: Kinematics,
+    motion: Motion,
+    rule: RuleState,
+    /// The window whose state is `state` (the one running now), from 1.
+    window: u64,
+    state: State,
+    streak: u32,
+    /// Commanded mode: the pose at the start of the next chunk.
+    pose: Pose,
+    /// Commanded mode: scratch window.
+    scratch: WindowMotion,
+    /// Observed mode: the open window.
+    open: WindowMotion,
+    /// Observed mode: the open window saw a non-finite value.
+    open_invalid: bool,
+    /// Observed mode: the last observation was finite (so it may start the next window).
+    last_valid: bool,
+    history: VecDeque<Decision>,
+    history_limit: usize,
+}
+
+impl Gate {
+    /// A gate for a new episode. Fails when the config is inconsistent.
+    pub fn new(config: GateConfig) -> Result<Self> {
+        config.validate()?;
+        let rule = RuleState::new(config.rule(), config.initial_state)?;
+        let state = if config.cold_start >= 1 {
+            State::Full
+        } else {
+            config.initial_state
+        };
+        Ok(Gate {
+            kinematics: config.kinematics(),
+            motion: config.motion(),
+            rule,
+            window: 1,
+            state,
+            streak: u32::from(state.is_pruned()),
+            pose: Pose::identity(),
+            scratch: WindowMotion::with_capacity(16),
+            open: WindowMotion::with_capacity(16),
+            open_invalid: false,
+            last_valid: true,
+            history: VecDeque::new(),
+            history_limit: 0,
+            config,
+        })
+    }
+
+    /// A gate from a named preset (`official`, `official-avg`, `paper`).
+    pub fn preset(name: &str) -> Result<Self> {
+        Gate::new(GateConfig::preset(name)?)
+    }
+
+    /// Keeps the newest `limit` decisions in [`Gate::history`] (0, the default, keeps none).
+    pub fn with_history(mut self, limit: usize) -> Self {
+        self.set_history_limit(limit);
+        self
+    }
+
+    /// Changes how many decisions [`Gate::history`] keeps.
+    pub fn set_history_limit(&mut self, limit: usize) {
+        self.history_limit = limit;
+        while self.history.len() > limit {
+            self.history.pop_front();
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &GateConfig {
+        &self.config
+    }
+
+    /// The state of the window running now (before any window closes: window 1's).
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// The number of the window running now, from 1.
+    pub fn window(&self) -> u64 {
+        self.window
+    }
+
+    /// The current streak of consecutive pruned windows.
+    pub fn streak(&self) -> u32 {
+        self.streak
+    }
+
+    /// The pose at which the next commanded chunk starts. Tracked only when the distance
+    /// depends on rotations or positions (`net`, `hypot`, or the `world` frame); with
+    /// `arc` in the `body` or `decoupled` frame `δ = Σ‖v_u‖` needs no pose.
+    pub fn pose(&self) -> &Pose {
+        &self.pose
+    }
+
+    /// The kept decisions, oldest first (see [`Gate::with_history`]).
+    pub fn history(&self) -> impl ExactSizeIterator<Item = &Decision> {
+        self.history.iter()
+    }
+
+    /// Number of valid deltas in the rule's history.
+    pub fn deltas_seen(&self) -> u64 {
+        self.rule.count()
+    }
+
+    /// Starts the episode over with the same configuration (history limit kept).
+    pub fn reset(&mut self) {
+        let limit = self.history_limit;
+        // The config was validated when this gate was made; it still is.
+        if let Ok(fresh) = Gate::new(self.config.clone()) {
+            *self = fresh.with_history(limit);
+        }
+    }
+
+    /// Commanded mode: closes the window of `chunk` (`ω × 7` values, row-major,
+    /// `[Δx, Δy, Δz, Δφ, Δθ, Δψ, g]` per step) executed from the pose where the previous
+    /// chunk ended (identity at first), and decides the next window's state.
+    ///
+    /// Errors only on a bad shape; NaN or ±Inf gives a full, `invalid_input` decision.
+    pub fn step<T: Copy + Into<f64>>(&mut self, chunk: &[T]) -> Result<Decision> {
+        if chunk.is_empty() || chunk.len() % ACTION_DIM != 0 {
+            return Err(Error::Shape {
+                name: "chunk",
+                expected: format!("ω × {ACTION_DIM} action values with ω ≥ 1"),
+                got: format!("{} values", chunk.len()),
+            });
+        }
+        if self.open.points() > 1 {
+            return Err(Error::Value {
+                name: "chunk",
+                message: "an observed window is open: close it with close_window() before step()"
+                    .to_string(),
+            });
+        }
+        if !chunk.iter().all(|&v| v.into().is_finite()) {
+            return Ok(self.finish(None));
+        }
+        let delta = self.commanded_delta(chunk);
+        Ok(self.finish(delta))
+    }
+
+    /// Commanded mode from a known start pose (for example the measured one).
+    pub fn step_from<T: Copy + Into<f64>>(
+        &mut self,
+        chunk: &[T],
+        start: &Pose,
+    ) -> Result<Decision> {
+        if start.is_finite() {
+            self.pose = *start;
+        }
+        self.step(chunk)
+    }
+
+    fn commanded_delta<T: Copy + Into<f64>>(&mut self, chunk: &[T]) -> Option<f64> {
+        let w = &mut self.scratch;
+        w.restart(false);
+        let steps = chunk.chunks_exact(ACTION_DIM).map(|s| {
+            let mut a = [0.0; ACTION_DIM];
+            for (a, &v) in a.iter_mut().zip(s) {
+                *a = v.into();
+            }
+            a
+        });
+        if self.motion.distance == Distance::Arc && !self.kinematics.rotations_move_steps() {
+            // body/decoupled: each step moves the end effector by ‖R·v_u‖ = ‖v_u‖.
+            let scale = self.kinematics.translation_scale;
+            for a in steps {
+                w.push_step_length(norm3(a[0] * scale, a[1] * scale, a[2] * scale));
+            }
+        } else {
+            let with_rotation = self.motion.needs_orientation();
+            let mut pose = self.pose;
+            w.push(
+                &pose.position.into(),
+                with_rotation.then_some(&pose.rotation),
+            );
+            for a in steps {
+                self.kinematics.apply(&mut pose, &a);
+                w.push(
+                    &pose.position.into(),
+                    with_rotation.then_some(&pose.rotation),
+                );
+            }
+            if !pose.is_finite() {
+                return None;
+            }
+            self.pose = pose;
+        }
+        let delta = w.delta(&self.motion);
+        delta.is_finite().then_some(delta)
+    }
+
+    /// Observed mode: reports the measured end-effector position (metres) and optionally
+    /// its orientation as a quaternion `[x, y, z, w]`: once at the window's start (the
+    /// previous window's last pose serves, when there is one) and after each executed
+    /// action.
+    ///
+    /// Errors when the distance (`hypot`) needs an orientation and none is given.
+    pub fn observe(&mut self, position: [f64; 3], orientation: Option<[f64; 4]>) -> Result<()> {
+        if self.motion.needs_orientation() && orientation.is_none() {
+            return Err(Error::Value {
+                name: "orientation",
+                message: "the hypot distance needs an orientation quaternion [x, y, z, w]"
+                    .to_string(),
+            });
+        }
+        let finite = position.iter().all(|v| v.is_finite())
+            && orientation
+                .is_none_or(|q| q.iter().all(|v| v.is_finite()) && q.iter().any(|&v| v != 0.0));
+        self.last_valid = finite;
+        if !finite {
+            self.open_invalid = true;
+            return Ok(());
+        }
+        match orientation {
+            Some(q) if self.motion.needs_orientation() => {
+                let pose = Pose::from_quaternion(position, q);
+                self.open.push(&position, Some(&pose.rotation));
+            }
+            _ => self.open.push(&position, None),
+        }
+        Ok(())
+    }
+
+    /// Observed mode: closes the open window, computes its δ from the observed poses, and
+    /// decides the next window's state. The window's last pose starts the next window.
+    pub fn close_window(&mut self) -> Decision {
+        let delta = if self.open_invalid {
+            None
+        } else {
+            let d = self.open.delta(&self.motion);
+            d.is_finite().then_some(d)
+        };
+        self.open.restart(self.last_valid);
+        self.open_invalid = false;
+        self.finish(delta)
+    }
+
+    /// Number of poses in the open observed window, the shared start pose included.
+    pub fn open_poses(&self) -> usize {
+        self.open.points()
+    }
+
+    /// Decides the next window from a δ computed elsewhere (`None`: invalid input). The
+    /// δ must be what this gate's motion measure would give; NaN counts as invalid.
+    pub fn decide(&mut self, delta: Option<f64>) -> Decision {
+        self.finish(delta.filter(|d| d.is_finite()))
+    }
+
+    fn finish(&mut self, delta: Option<f64>) -> Decision {
+        let next = self.window + 1;
+        let (mut state, mut reason, thresholds, raw) = match delta {
+            None => (
+                State::Full,
+                Reason::InvalidInput,
+                Thresholds::default(),
+                None,
+            ),
+            Some(d) => {
+                let a = self.rule.answer(d, self.state);
+                (a.raw, a.reason, a.thresholds, Some(a.raw))
+            }
+        };
+        if delta.is_some() {
+            if next <= u64::from(self.config.cold_start) {
+                state = State::Full;
+                reason = Reason::ColdStart;
+            } else if state.is_pruned()
+                && self.config.reset
+                && self.streak >= self.config.reset_limit
+            {
+                state = State::Full;
+                reason = Reason::StreakReset;
+            }
+        }
+        self.streak = if state.is_pruned() {
+            self.streak.saturating_add(1)
+        } else {
+            0
+        };
+        self.window = next;
+        self.state = state;
+        let decision = Decision {
+            window: next,
+            state,
+            reason,
+            delta,
+            thresholds,
+            raw,
+            streak: self.streak,
+        };
+        if self.history_limit > 0 {
+            if self.history.len() >= self.history_limit {
+                self.history.pop_front();
+            }
+            self.history.push_back(decision);
+        }
+        decision
+    }
+}

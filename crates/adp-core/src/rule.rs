@@ -1,0 +1,358 @@
+//! Rules: the δ history → the next window's state (SPEC §3).
+//!
+//! With `h = [δ_1 … δ_i]` the valid deltas so far (newest `δ_i`):
+//!
+//! - [`Rule::Mean`] (paper): pruned iff `δ_i ≥ mean(h)`, the mean including `δ_i`
+//!   (summed left to right in f64, as `sum(h) / len(h)`).
+//! - [`Rule::Ema`] (reference `decision_method = "avg"`): `m_1 = δ_1`,
+//!   `m_i = (1−α)·m_{i−1} + α·δ_i`, pruned iff `δ_i ≥ m_i` (so window 2 is pruned unless
+//!   something else intervenes, since `δ_1 ≥ m_1`).
+//! - [`Rule::Extrema`]: with `P` the previous deltas, `δ_i ≥ max(P)` → pruned; else
+//!   `δ_i < min(P)` ([`Ties::Reference`]) or `δ_i ≤ min(P)` ([`Ties::Paper`]) → full; else
+//!   the middle case, [`Middle::Hold`] (keep the current state) or [`Middle::Prune`].
+//!   [`History::Reference`] needs `max(3, τ)` deltas and compares with the previous
+//!   `max(3, τ) − 1`; [`History::Paper`] compares with the previous `τ − 1` (or fewer)
+//!   once two deltas exist. Until then the rule answers the initial state.
+//! - Baselines for ablations: [`Rule::Always`], [`Rule::Never`],
+//!   [`Rule::Periodic`], [`Rule::Random`] (seeded, reproducible).
+//!
+//! ```
+//! use adp_core::rule::{Rule, RuleState, Ties, History, Middle};
+//! use adp_core::{Reason, State};
+//!
+//! let rule = Rule::Extrema { tau: 3, ties: Ties::Reference, history: History::Reference, middle: Middle::Prune };
+//! let mut r = RuleState::new(rule, State::Full).unwrap();
+//! assert_eq!(r.answer(0.2, State::Full).reason, Reason::InsufficientHistory);
+//! assert_eq!(r.answer(0.1, State::Full).reason, Reason::InsufficientHistory);
+//! let a = r.answer(0.3, State::Full); // 0.3 ≥ max(0.2, 0.1)
+//! assert_eq!((a.raw, a.reason), (State::Pruned, Reason::Above));
+//! ```
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+use crate::decision::{Reason, State, Thresholds};
+use crate::{Error, Result};
+
+/// Tie and strictness convention at the lower extremum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Ties {
+    /// Full iff `δ < min(P)` (strict; the reference code).
+    #[default]
+    Reference,
+    /// Full iff `δ ≤ min(P)` (the paper, whose `V` includes `δ`).
+    Paper,
+}
+
+/// How much history the extrema rule needs, and compares with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum History {
+    /// Needs `max(3, τ)` deltas; compares with the previous `max(3, τ) − 1`.
+    #[default]
+    Reference,
+    /// Needs 2 deltas; compares with up to the previous `τ − 1`.
+    Paper,
+}
+
+/// What the extrema rule answers between its thresholds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Middle {
+    /// Keep the current state (reference `adjacent_last_state = true`).
+    Hold,
+    /// Pruned (the paper's experiments; reference default).
+    #[default]
+    Prune,
+}
+
+/// A rule, with its parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Rule {
+    /// Pruned iff `δ_i ≥ mean(δ_1 … δ_i)`.
+    Mean,
+    /// Pruned iff `δ_i ≥ m_i`, `m_i` the exponential moving average with weight `alpha`.
+    Ema {
+        /// Weight of the newest delta, in (0, 1].
+        alpha: f64,
+    },
+    /// Adjacent extrema over a window of `tau` deltas.
+    Extrema {
+        /// Window length τ ≥ 2 (the newest delta plus τ − 1 before it).
+        tau: u32,
+        /// Lower-extremum convention.
+        ties: Ties,
+        /// History requirement.
+        history: History,
+        /// Middle case.
+        middle: Middle,
+    },
+    /// Always pruned (static pruning, the paper's "w/o D").
+    Always,
+    /// Never pruned (full vision).
+    Never,
+    /// `on` decisions pruned, then `off` full, repeating (the paper's "PS").
+    Periodic {
+        /// Pruned decisions per period.
+        on: u32,
+        /// Full decisions per period.
+        off: u32,
+    },
+    /// Pruned with probability `p`, from a seeded generator.
+    Random {
+        /// Probability of pruning, in [0, 1].
+        p: f64,
+        /// Seed of the generator (SplitMix64).
+        seed: u64,
+    },
+}
+
+impl Rule {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &'static str, message: String| Err(Error::Value { name, message });
+        match *self {
+            Rule::Ema { alpha } if !(alpha > 0.0 && alpha <= 1.0) => {
+                bad("alpha", format!("must be in (0, 1], got {alpha}"))
+            }
+            Rule::Extrema { tau, .. } if tau < 2 => {
+                bad("tau", format!("must be at least 2, got {tau}"))
+            }
+            Rule::Periodic { on, off } if on + off == 0 => {
+                bad("periodic", "on + off must be positive".to_string())
+            }
+            Rule::Random { p, .. } if !(0.0..=1.0).contains(&p) => {
+                bad("p", format!("must be in [0, 1], got {p}"))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether this is a baseline (its answers carry [`Reason::Baseline`]).
+    pub fn is_baseline(&self) -> bool {
+        matches!(
+            self,
+            Rule::Always | Rule::Never | Rule::Periodic { .. } | Rule::Random { .. }
+        )
+    }
+
+    /// The name the config uses: `mean`, `ema`, `extrema`, `always`, ...
+    pub fn name(&self) -> &'static str {
+        match self {
+            Rule::Mean => "mean",
+            Rule::Ema { .. } => "ema",
+            Rule::Extrema { .. } => "extrema",
+            Rule::Always => "always",
+            Rule::Never => "never",
+            Rule::Periodic { .. } => "periodic",
+            Rule::Random { .. } => "random",
+        }
+    }
+}
+
+/// A rule's answer for one valid δ.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// The raw state, before cold start and reset.
+    pub raw: State,
+    /// Why.
+    pub reason: Reason,
+    /// What δ was compared with.
+    pub thresholds: Thresholds,
+}
+
+/// A rule with its running state: bounded history, running sums, generator state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RuleState {
+    rule: Rule,
+    initial: State,
+    /// Deltas seen.
+    count: u64,
+    /// `Σ δ` in f64, left to right.
+    sum: f64,
+    /// The EMA `m_i`.
+    ema: Option<f64>,
+    /// The newest deltas, at most `capacity` (extrema only).
+    recent: VecDeque<f64>,
+    capacity: usize,
+    /// Answers given (periodic).
+    answers: u64,
+    /// Generator state (random).
+    rng: u64,
+}
+
+impl RuleState {
+    /// A fresh rule; `initial` is the answer while history is insufficient.
+    pub fn new(rule: Rule, initial: State) -> Result<Self> {
+        rule.validate()?;
+        let capacity = match rule {
+            Rule::Extrema { tau, history, .. } => match history {
+                History::Reference => tau.max(3) as usize,
+                History::Paper => tau as usize,
+            },
+            _ => 0,
+        };
+        let rng = match rule {
+            Rule::Random { seed, .. } => seed,
+            _ => 0,
+        };
+        Ok(RuleState {
+            rule,
+            initial,
+            count: 0,
+            sum: 0.0,
+            ema: None,
+            recent: VecDeque::with_capacity(capacity),
+            capacity,
+            answers: 0,
+            rng,
+        })
+    }
+
+    /// The rule.
+    pub fn rule(&self) -> &Rule {
+        &self.rule
+    }
+
+    /// Number of valid deltas seen.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// Adds a valid `delta` to the history and answers; `current` is the state of the
+    /// window just closed (for [`Middle::Hold`]).
+    pub fn answer(&mut self, delta: f64, current: State) -> Answer {
+        self.count += 1;
+        self.sum += delta;
+        let answer = match self.rule {
+            Rule::Mean => {
+                let mean = self.sum / self.count as f64;
+                above_or_below(
+                    delta >= mean,
+                    Thresholds {
+                        mean: Some(mean),
+                        ..Thresholds::default()
+                    },
+                )
+            }
+            Rule::Ema { alpha } => {
+                let m = match self.ema {
+                    None => delta,
+                    Some(m) => (1.0 - alpha) * m + alpha * delta,
+                };
+                self.ema = Some(m);
+                above_or_below(
+                    delta >= m,
+                    Thresholds {
+                        ema: Some(m),
+                        ..Thresholds::default()
+                    },
+                )
+            }
+            Rule::Extrema {
+                ties,
+                history,
+                middle,
+                ..
+            } => {
+                if self.recent.len() == self.capacity {
+                    self.recent.pop_front();
+                }
+                self.recent.push_back(delta);
+                let needed = match history {
+                    History::Reference => self.capacity,
+                    History::Paper => 2,
+                };
+                if self.recent.len() < needed {
+                    Answer {
+                        raw: self.initial,
+                        reason: Reason::InsufficientHistory,
+                        thresholds: Thresholds::default(),
+                    }
+                } else {
+                    let previous = self.recent.iter().take(self.recent.len() - 1);
+                    let (max, min) = previous
+                        .fold((f64::NEG_INFINITY, f64::INFINITY), |(hi, lo), &d| {
+                            (hi.max(d), lo.min(d))
+                        });
+                    let thresholds = Thresholds {
+                        max: Some(max),
+                        min: Some(min),
+                        ..Thresholds::default()
+                    };
+                    let below = match ties {
+                        Ties::Reference => delta < min,
+                        Ties::Paper => delta <= min,
+                    };
+                    let (raw, reason) = if delta >= max {
+                        (State::Pruned, Reason::Above)
+                    } else if below {
+                        (State::Full, Reason::Below)
+                    } else {
+                        match middle {
+                            Middle::Hold => (current, Reason::MiddleHold),
+                            Middle::Prune => (State::Pruned, Reason::MiddlePrune),
+                        }
+                    };
+                    Answer {
+                        raw,
+                        reason,
+                        thresholds,
+                    }
+                }
+            }
+            Rule::Always => baseline(State::Pruned),
+            Rule::Never => baseline(State::Full),
+            Rule::Periodic { on, off } => {
+                let phase = self.answers % u64::from(on + off);
+                baseline(if phase < u64::from(on) {
+                    State::Pruned
+                } else {
+                    State::Full
+                })
+            }
+            Rule::Random { p, .. } => {
+                let u = (splitmix64(&mut self.rng) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+                baseline(if u < p { State::Pruned } else { State::Full })
+            }
+        };
+        self.answers += 1;
+        answer
+    }
+}
+
+fn above_or_below(pruned: bool, thresholds: Thresholds) -> Answer {
+    if pruned {
+        Answer {
+            raw: State::Pruned,
+            reason: Reason::Above,
+            thresholds,
+        }
+    } else {
+        Answer {
+            raw: State::Full,
+            reason: Reason::Below,
+            thresholds,
+        }
+    }
+}
+
+fn baseline(raw: State) -> Answer {
+    Answer {
+        raw,
+        reason: Reason::Baseline,
+        thresholds: Thresholds::default(),
+    }
+}
+
+/// SplitMix64: a small, well-mixed, reproducible generator.
+fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
