@@ -1,1 +1,0 @@
-//! Placeholder: filled in by the selector work (SPEC §5–7).
