@@ -4,7 +4,10 @@
 //! benchmarks have one place to import from:
 //! - [`core`] (`adp-core`): kinematics, motion, gate rules, token scoring and selection,
 //!   and the FLOPs cost model;
-//! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers.
+//! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers;
+//! - [`synthetic`]: the bundled synthetic pick-and-place episode.
 
 pub use adp_core as core;
 pub use adp_log as log;
+
+pub mod synthetic;
