@@ -1,0 +1,87 @@
+//! The gate's hot path allocates nothing per window once warm (a counting allocator).
+#![allow(unsafe_code)] // a GlobalAlloc implementation is unsafe by definition
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use adp_core::Gate;
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator; only counts calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same layout contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `alloc` above with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn chunk(i: usize) -> Vec<f64> {
+    (0..56)
+        .map(|j| ((i * 56 + j) as f64 * 0.37).sin() * 0.02)
+        .collect()
+}
+
+#[test]
+fn windows_allocate_nothing_once_warm() {
+    let chunks: Vec<Vec<f64>> = (0..64).map(chunk).collect();
+    for preset in ["paper", "official", "official-avg"] {
+        for net in [false, true] {
+            let mut cfg = adp_core::GateConfig::preset(preset).unwrap();
+            if net {
+                cfg.distance = adp_core::motion::Distance::Net;
+            }
+            cfg.min_step = 0.001;
+            let mut g = Gate::new(cfg).unwrap().with_history(8);
+            // Warm up: buffers grow to their working size.
+            for c in &chunks[..16] {
+                g.step(c).unwrap();
+            }
+            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            for c in &chunks[16..] {
+                g.step(c).unwrap();
+            }
+            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            assert_eq!(
+                after - before,
+                0,
+                "{preset} net={net}: commanded windows allocated"
+            );
+
+            let mut g = Gate::new(g.config().clone()).unwrap().with_history(8);
+            let mut p = [0.0f64; 3];
+            g.observe(p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
+            let mut observe_window = |g: &mut Gate, c: &[f64]| {
+                for s in c.chunks_exact(7) {
+                    for k in 0..3 {
+                        p[k] += s[k];
+                    }
+                    g.observe(p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
+                }
+                g.close_window();
+            };
+            for c in &chunks[..16] {
+                observe_window(&mut g, c);
+            }
+            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            for c in &chunks[16..] {
+                observe_window(&mut g, c);
+            }
+            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            assert_eq!(
+                after - before,
+                0,
+                "{preset} net={net}: observed windows allocated"
+            );
+        }
+    }
+}
