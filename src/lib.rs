@@ -11,3 +11,8 @@ pub use adp_core as core;
 pub use adp_log as log;
 
 pub mod synthetic;
+
+/// The README's Rust snippets, compiled and run as doctests so the front door cannot rot.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
