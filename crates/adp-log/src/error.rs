@@ -1,0 +1,69 @@
+//! The crate's error type.
+//!
+//! Errors are for the caller's mistakes and for I/O that cannot start (a file that cannot be
+//! opened, a writer that fails). Damage *inside* a log is not an error: readers yield every
+//! intact event and describe the damage in their [`ReadReport`](crate::ReadReport).
+
+use std::path::PathBuf;
+
+/// Errors of this crate.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An I/O operation failed.
+    #[error("I/O error: {0}")]
+    Io(#[from] std::io::Error),
+    /// A file could not be opened or created.
+    #[error("cannot open {path}: {source}", path = path.display())]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+    /// The MCAP library reported an error while writing.
+    #[error("MCAP: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// JSON serialization failed.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// An argument was out of range or malformed.
+    #[error("invalid {name}: {message}")]
+    Invalid {
+        /// Which argument.
+        name: &'static str,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A ROS 2 message definition (`ros2msg`) could not be parsed or resolved.
+    #[error("message definition of {type_name}: {message}")]
+    Definition {
+        /// The type whose definition failed.
+        type_name: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A field path does not fit the message type it is applied to.
+    #[error("field path {path:?}: {message}")]
+    FieldPath {
+        /// The path as given.
+        path: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The writer was used after [`EpisodeWriter::finish`](crate::EpisodeWriter::finish) or
+    /// after an earlier write failed.
+    #[error("the writer is closed: {0}")]
+    Closed(&'static str),
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn invalid(name: &'static str, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            name,
+            message: message.into(),
+        }
+    }
+}

@@ -1,0 +1,652 @@
+//! Reading a log as a stream of typed [`Event`]s in log-time order, with a report of what was
+//! read, what was skipped and where the data ended.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::Read;
+use std::path::Path;
+
+use mcap::records;
+use serde::{Deserialize, Serialize};
+
+use crate::decode::{self, Binding, ChunkConventions, Decoder, Overrides, Role, SchemaRef};
+use crate::error::{Error, Result};
+use crate::event::{Event, LogMetadata};
+use crate::format::{FORMAT_VERSION, METADATA_NAME};
+use crate::path::FieldPath;
+use crate::walk::{Damage, Ending, MessageHeader, Reorder, Sink, Timed, WalkOptions, Walker};
+
+/// What to read and how.
+///
+/// Topics default to discovery by schema (see [`crate::decode`]); naming a topic binds that
+/// channel to the role whatever its schema, and a field path points the decoder at part of
+/// its messages (for the channel bound to that role, named or discovered).
+#[derive(Debug, Clone)]
+pub struct ReadOptions {
+    /// Read action chunks from this topic.
+    pub actions_topic: Option<String>,
+    /// Where the actions are inside each message (e.g. `data`, `command.values`).
+    pub actions_field: Option<String>,
+    /// Read poses from this topic.
+    pub pose_topic: Option<String>,
+    /// Where the pose is inside each message (e.g. `pose`, `pose.position`).
+    pub pose_field: Option<String>,
+    /// Read logged decisions from this topic.
+    pub decision_topic: Option<String>,
+    /// How many events may wait to be put in log-time order (default 32768).
+    pub reorder_window: usize,
+    /// The largest record (a whole chunk included) the reader accepts, in bytes (default
+    /// 256 MiB); a longer one is taken for a damaged length.
+    pub max_record_bytes: usize,
+    /// Bytes asked of the input per read (default 256 KiB).
+    pub read_size: usize,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        ReadOptions {
+            actions_topic: None,
+            actions_field: None,
+            pose_topic: None,
+            pose_field: None,
+            decision_topic: None,
+            reorder_window: 32 * 1024,
+            max_record_bytes: 256 << 20,
+            read_size: 256 << 10,
+        }
+    }
+}
+
+impl ReadOptions {
+    fn overrides(&self) -> Result<Overrides> {
+        let field = |f: &Option<String>| f.as_deref().map(FieldPath::parse).transpose();
+        Ok(Overrides {
+            topics: [
+                self.actions_topic.clone(),
+                self.pose_topic.clone(),
+                self.decision_topic.clone(),
+            ],
+            fields: [field(&self.actions_field)?, field(&self.pose_field)?, None],
+        })
+    }
+
+    pub(crate) fn walk_options(&self) -> Result<WalkOptions> {
+        if self.max_record_bytes < 64 || self.read_size == 0 {
+            return Err(Error::invalid(
+                "read options",
+                "max_record_bytes must be at least 64 and read_size positive",
+            ));
+        }
+        Ok(WalkOptions {
+            max_record_bytes: self.max_record_bytes,
+            read_size: self.read_size,
+        })
+    }
+}
+
+/// Whether replay uses a channel.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "status", content = "detail", rename_all = "snake_case")]
+pub enum ChannelUse {
+    /// Its messages are read as this role.
+    Used(Role),
+    /// Not read, for this reason.
+    NotUsed(String),
+}
+
+/// One channel of the log, as the reader saw it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChannelReport {
+    /// The channel id.
+    pub id: u16,
+    /// The topic.
+    pub topic: String,
+    /// The message encoding (`json`, `cdr`, ...).
+    pub message_encoding: String,
+    /// The schema's name, when the channel has a schema.
+    pub schema_name: Option<String>,
+    /// The schema's encoding (`jsonschema`, `ros2msg`, ...).
+    pub schema_encoding: Option<String>,
+    /// Messages read on the channel.
+    pub messages: u64,
+    /// Messages the file's statistics record declares, when it has one.
+    pub declared_messages: Option<u64>,
+    /// Whether replay uses the channel, and if not why.
+    pub usage: ChannelUse,
+    /// Messages decoded into events.
+    pub decoded: u64,
+    /// Messages that could not be decoded (skipped).
+    pub errors: u64,
+    /// Why the first of them could not be decoded.
+    pub first_error: Option<String>,
+}
+
+/// Events produced, by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EventCounts {
+    /// Action chunks.
+    pub chunks: u64,
+    /// Poses.
+    pub poses: u64,
+    /// Decisions.
+    pub decisions: u64,
+}
+
+impl EventCounts {
+    /// All events.
+    pub fn total(&self) -> u64 {
+        self.chunks + self.poses + self.decisions
+    }
+}
+
+/// What reading a log found: channels, event counts, skipped damage, and how it ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReadReport {
+    /// Bytes read from the input.
+    pub bytes_read: u64,
+    /// How reading ended; `None` while it goes on.
+    pub ending: Option<Ending>,
+    /// Damaged records and chunks that were skipped.
+    pub damaged: Vec<Damage>,
+    /// Every channel, in the order the log declares them.
+    pub channels: Vec<ChannelReport>,
+    /// Events produced so far.
+    pub events: EventCounts,
+    /// Events that came out earlier in log time than an event before them (the reorder
+    /// window was too small for how the log interleaves its chunks).
+    pub out_of_order: u64,
+    /// Log times of the first and last message read, in nanoseconds.
+    pub time_range: Option<(u64, u64)>,
+    /// The episode's `adp` metadata record(s), merged.
+    pub metadata: Option<LogMetadata>,
+    /// Names of the other metadata records.
+    pub other_metadata: Vec<String>,
+    /// Frame and rotation names found in action chunks.
+    pub conventions: ChunkConventions,
+    /// The MCAP header's profile and library.
+    pub profile: String,
+    /// The MCAP header's library.
+    pub library: String,
+    /// Other things worth knowing (conflicting records, messages on unknown channels,
+    /// topics asked for but absent, ...).
+    pub notes: Vec<String>,
+}
+
+impl ReadReport {
+    /// The channel used for `role`, if any.
+    pub fn channel_for(&self, role: Role) -> Option<&ChannelReport> {
+        self.channels
+            .iter()
+            .find(|c| c.usage == ChannelUse::Used(role))
+    }
+
+    /// When the log produced no events, one line saying why; `None` otherwise.
+    pub fn no_events_reason(&self) -> Option<String> {
+        if self.events.total() > 0 {
+            return None;
+        }
+        if let Some(Ending::EndedEarly(e)) = &self.ending {
+            if self.channels.is_empty() {
+                return Some(e.reason.to_string());
+            }
+        }
+        if self.channels.is_empty() {
+            return Some("the log has no channels".into());
+        }
+        if let Some(c) = self
+            .channels
+            .iter()
+            .find(|c| matches!(c.usage, ChannelUse::Used(_)))
+        {
+            return Some(match &c.first_error {
+                Some(e) if c.errors > 0 => format!(
+                    "{} messages on {} could not be decoded: {e}",
+                    c.errors, c.topic
+                ),
+                _ => format!(
+                    "the channels replay uses hold no messages (e.g. {})",
+                    c.topic
+                ),
+            });
+        }
+        let why: Vec<String> = self
+            .channels
+            .iter()
+            .take(3)
+            .map(|c| match &c.usage {
+                ChannelUse::NotUsed(r) => format!("{}: {r}", c.topic),
+                ChannelUse::Used(r) => format!("{}: {r}", c.topic),
+            })
+            .collect();
+        let more = self.channels.len().saturating_sub(3);
+        let tail = if more > 0 {
+            format!(" (and {more} more)")
+        } else {
+            String::new()
+        };
+        Some(format!(
+            "no channel holds actions, poses or decisions: {}{tail}",
+            why.join("; ")
+        ))
+    }
+}
+
+impl Timed for Event {
+    fn time(&self) -> u64 {
+        self.log_time()
+    }
+}
+
+struct SchemaInfo {
+    name: String,
+    encoding: String,
+    data: Vec<u8>,
+}
+
+struct ChannelState {
+    report: ChannelReport,
+    record: records::Channel,
+    binding: Option<(Role, Decoder)>,
+}
+
+/// The decoding side of the reader: channels, decoders, reordering, counts.
+struct EventSink {
+    overrides: Overrides,
+    schemas: HashMap<u16, SchemaInfo>,
+    channels: Vec<ChannelState>,
+    by_id: Vec<u32>,
+    roles: [Option<usize>; 3],
+    reorder: Reorder<Event>,
+    events: EventCounts,
+    damaged: Vec<Damage>,
+    time_range: Option<(u64, u64)>,
+    metadata: Option<LogMetadata>,
+    other_metadata: Vec<String>,
+    conventions: ChunkConventions,
+    conventions_done: bool,
+    profile: String,
+    library: String,
+    declared: BTreeMap<u16, u64>,
+    unknown_channel_messages: u64,
+    notes: Vec<String>,
+}
+
+const MAX_DAMAGE_ENTRIES: usize = 1000;
+const MAX_NOTES: usize = 100;
+
+impl EventSink {
+    fn new(overrides: Overrides, window: usize) -> Self {
+        EventSink {
+            overrides,
+            schemas: HashMap::new(),
+            channels: Vec::new(),
+            by_id: Vec::new(),
+            roles: [None; 3],
+            reorder: Reorder::new(window),
+            events: EventCounts::default(),
+            damaged: Vec::new(),
+            time_range: None,
+            metadata: None,
+            other_metadata: Vec::new(),
+            conventions: ChunkConventions::default(),
+            conventions_done: false,
+            profile: String::new(),
+            library: String::new(),
+            declared: BTreeMap::new(),
+            unknown_channel_messages: 0,
+            notes: Vec::new(),
+        }
+    }
+
+    fn note(&mut self, n: String) {
+        if self.notes.len() < MAX_NOTES && !self.notes.contains(&n) {
+            self.notes.push(n);
+        }
+    }
+
+    fn channel_index(&self, id: u16) -> Option<usize> {
+        match self.by_id.get(usize::from(id)) {
+            Some(&i) if i > 0 => Some(i as usize - 1),
+            _ => None,
+        }
+    }
+
+    fn pop(&mut self) -> Option<Event> {
+        let e = self.reorder.pop()?;
+        match &e {
+            Event::Chunk(_) => self.events.chunks += 1,
+            Event::Pose(_) => self.events.poses += 1,
+            Event::Decision(_) => self.events.decisions += 1,
+        }
+        Some(e)
+    }
+}
+
+impl Sink for EventSink {
+    fn header(&mut self, profile: &str, library: &str) {
+        self.profile = profile.to_string();
+        self.library = library.to_string();
+    }
+
+    fn schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) {
+        if id == 0 {
+            self.note("a schema record with the reserved id 0 was ignored".into());
+            return;
+        }
+        match self.schemas.get(&id) {
+            Some(s) if s.name == name && s.encoding == encoding && s.data == data => {}
+            Some(s) => {
+                let n = format!(
+                    "schema id {id} is defined twice differently ({} and {name}); the first is used",
+                    s.name
+                );
+                self.note(n);
+            }
+            None => {
+                self.schemas.insert(
+                    id,
+                    SchemaInfo {
+                        name: name.to_string(),
+                        encoding: encoding.to_string(),
+                        data: data.to_vec(),
+                    },
+                );
+            }
+        }
+    }
+
+    fn channel(&mut self, c: records::Channel) {
+        if let Some(i) = self.channel_index(c.id) {
+            if self.channels[i].record != c {
+                let n = format!(
+                    "channel id {} is defined twice differently ({} and {}); the first is used",
+                    c.id, self.channels[i].record.topic, c.topic
+                );
+                self.note(n);
+            }
+            return;
+        }
+        let schema = match c.schema_id {
+            0 => Ok(None),
+            id => self.schemas.get(&id).map(Some).ok_or(id),
+        };
+        let (schema_name, schema_encoding, binding) = match schema {
+            Err(id) => (
+                None,
+                None,
+                Binding::Unknown(format!("its schema (id {id}) is not defined in the log")),
+            ),
+            Ok(s) => {
+                let r = s.map(|s| SchemaRef {
+                    name: &s.name,
+                    encoding: &s.encoding,
+                    data: &s.data,
+                });
+                let b = decode::bind(&c.topic, &c.message_encoding, r.as_ref(), &self.overrides);
+                (s.map(|s| s.name.clone()), s.map(|s| s.encoding.clone()), b)
+            }
+        };
+        let index = self.channels.len();
+        let (usage, binding) = match binding {
+            Binding::Bound(role, d) => match self.roles[role.index()] {
+                None => {
+                    self.roles[role.index()] = Some(index);
+                    (ChannelUse::Used(role), Some((role, d)))
+                }
+                Some(other) => (
+                    ChannelUse::NotUsed(format!(
+                        "{role} are already read from {} (channel {}); name a topic to choose",
+                        self.channels[other].report.topic, self.channels[other].report.id
+                    )),
+                    None,
+                ),
+            },
+            Binding::Unreadable(why) | Binding::Unknown(why) => (ChannelUse::NotUsed(why), None),
+        };
+        let id = usize::from(c.id);
+        if self.by_id.len() <= id {
+            self.by_id.resize(id + 1, 0);
+        }
+        self.by_id[id] = index as u32 + 1;
+        self.channels.push(ChannelState {
+            report: ChannelReport {
+                id: c.id,
+                topic: c.topic.clone(),
+                message_encoding: c.message_encoding.clone(),
+                schema_name,
+                schema_encoding,
+                messages: 0,
+                declared_messages: None,
+                usage,
+                decoded: 0,
+                errors: 0,
+                first_error: None,
+            },
+            record: c,
+            binding,
+        });
+    }
+
+    fn message(&mut self, h: &MessageHeader, data: &[u8]) {
+        let t = h.log_time;
+        self.time_range = Some(match self.time_range {
+            None => (t, t),
+            Some((a, b)) => (a.min(t), b.max(t)),
+        });
+        self.reorder.saw_time(t);
+        let Some(i) = self.channel_index(h.channel_id) else {
+            self.unknown_channel_messages += 1;
+            return;
+        };
+        let ch = &mut self.channels[i];
+        ch.report.messages += 1;
+        let Some((role, decoder)) = &mut ch.binding else {
+            return;
+        };
+        match decoder.decode(
+            *role,
+            t,
+            data,
+            &mut self.conventions,
+            &mut self.conventions_done,
+        ) {
+            Ok(event) => {
+                ch.report.decoded += 1;
+                self.reorder.push(event);
+            }
+            Err(e) => {
+                ch.report.errors += 1;
+                if ch.report.first_error.is_none() {
+                    ch.report.first_error = Some(e.message().to_string());
+                }
+            }
+        }
+    }
+
+    fn metadata(&mut self, m: records::Metadata) {
+        if m.name != METADATA_NAME {
+            if self.other_metadata.len() < MAX_NOTES {
+                self.other_metadata.push(m.name);
+            }
+            return;
+        }
+        let meta = LogMetadata::from_map(m.metadata);
+        if let Some(v) = meta.format_version {
+            if v != FORMAT_VERSION {
+                self.note(format!(
+                    "the adp metadata declares format version {v}; this reader knows version {FORMAT_VERSION}"
+                ));
+            }
+        }
+        match &mut self.metadata {
+            Some(existing) => existing.merge(meta),
+            None => self.metadata = Some(meta),
+        }
+    }
+
+    fn statistics(&mut self, s: records::Statistics) {
+        self.declared = s.channel_message_counts;
+    }
+
+    fn chunk_start(&mut self) {
+        self.reorder.chunk_start();
+    }
+
+    fn chunk_end(&mut self) {
+        self.reorder.chunk_end();
+    }
+
+    fn damaged(&mut self, damage: Damage) {
+        if self.damaged.len() < MAX_DAMAGE_ENTRIES {
+            self.damaged.push(damage);
+        }
+    }
+}
+
+/// Reads a log as [`Event`]s in log-time order, never holding more than a chunk (and the
+/// reorder window) in memory.
+///
+/// Iterating yields every intact event; damage never stops the iterator with an error.
+/// Afterwards (or at any point) [`report`](Self::report) says what was read, what was
+/// skipped and, in [`ReadReport::ending`], where the data ended and why.
+///
+/// ```
+/// use adp_log::{EpisodeWriter, Event, EventReader, ReadOptions};
+/// let mut w = EpisodeWriter::new(std::io::Cursor::new(Vec::new()))?;
+/// w.write_pose(0, [0.0, 0.0, 0.0], None)?;
+/// w.write_chunk(1, &[[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8])?;
+/// let bytes = w.finish()?.into_inner();
+///
+/// let mut reader = EventReader::new(bytes.as_slice(), &ReadOptions::default())?;
+/// let events: Vec<Event> = reader.by_ref().collect();
+/// assert_eq!(events.len(), 2);
+/// assert!(matches!(&events[1], Event::Chunk(c) if c.omega() == 8));
+/// assert!(reader.report().ending.unwrap().is_complete());
+/// # Ok::<(), adp_log::Error>(())
+/// ```
+pub struct EventReader<R> {
+    walker: Walker<R>,
+    sink: EventSink,
+    done: bool,
+}
+
+impl EventReader<File> {
+    /// Opens a log file.
+    pub fn open(path: impl AsRef<Path>, options: &ReadOptions) -> Result<Self> {
+        let path = path.as_ref();
+        let file = File::open(path).map_err(|source| Error::Open {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        EventReader::new(file, options)
+    }
+}
+
+impl<R: Read> EventReader<R> {
+    /// Reads a log from any byte stream.
+    pub fn new(input: R, options: &ReadOptions) -> Result<Self> {
+        Ok(EventReader {
+            walker: Walker::new(input, options.walk_options()?),
+            sink: EventSink::new(options.overrides()?, options.reorder_window),
+            done: false,
+        })
+    }
+
+    /// The episode's metadata as read so far.
+    pub fn metadata(&self) -> Option<&LogMetadata> {
+        self.sink.metadata.as_ref()
+    }
+
+    /// What has been read so far; complete once the iterator has ended.
+    pub fn report(&self) -> ReadReport {
+        let s = &self.sink;
+        let mut notes = s.notes.clone();
+        if s.unknown_channel_messages > 0 {
+            notes.push(format!(
+                "{} messages on channels the log never declared were skipped",
+                s.unknown_channel_messages
+            ));
+        }
+        if self.done {
+            for (role, topic) in [Role::Actions, Role::Poses, Role::Decisions]
+                .iter()
+                .zip(&s.overrides.topics)
+            {
+                if let Some(t) = topic {
+                    if !s.channels.iter().any(|c| &c.report.topic == t) {
+                        notes.push(format!("the {role} topic {t} is not in the log"));
+                    }
+                }
+            }
+        }
+        let channels = s
+            .channels
+            .iter()
+            .map(|c| {
+                let mut r = c.report.clone();
+                r.declared_messages = s.declared.get(&r.id).copied();
+                r
+            })
+            .collect();
+        ReadReport {
+            bytes_read: self.walker.bytes_read(),
+            ending: self.walker.ending().cloned(),
+            damaged: s.damaged.clone(),
+            channels,
+            events: s.events,
+            out_of_order: s.reorder.out_of_order,
+            time_range: s.time_range,
+            metadata: s.metadata.clone(),
+            other_metadata: s.other_metadata.clone(),
+            conventions: s.conventions.clone(),
+            profile: s.profile.clone(),
+            library: s.library.clone(),
+            notes,
+        }
+    }
+}
+
+impl<R: Read> Iterator for EventReader<R> {
+    type Item = Event;
+
+    fn next(&mut self) -> Option<Event> {
+        loop {
+            if let Some(e) = self.sink.pop() {
+                return Some(e);
+            }
+            if self.done {
+                return None;
+            }
+            if !self.walker.step(&mut self.sink) {
+                self.done = true;
+                self.sink.reorder.finish();
+            }
+        }
+    }
+}
+
+/// Reads a whole log file into memory as events, with its report.
+pub fn read_events(
+    path: impl AsRef<Path>,
+    options: &ReadOptions,
+) -> Result<(Vec<Event>, ReadReport)> {
+    let mut reader = EventReader::open(path, options)?;
+    let events: Vec<Event> = reader.by_ref().collect();
+    Ok((events, reader.report()))
+}
+
+/// Reads a whole log and reports on it without keeping its events: every channel with
+/// its schema, encoding, message count and whether replay can use it (and if not why),
+/// the metadata, and how the file ended. What `adp-cli inspect` renders.
+pub fn inspect(path: impl AsRef<Path>, options: &ReadOptions) -> Result<ReadReport> {
+    let mut reader = EventReader::open(path, options)?;
+    for _ in reader.by_ref() {}
+    Ok(reader.report())
+}
+
+/// [`inspect`] over any byte stream.
+pub fn inspect_reader<R: Read>(input: R, options: &ReadOptions) -> Result<ReadReport> {
+    let mut reader = EventReader::new(input, options)?;
+    for _ in reader.by_ref() {}
+    Ok(reader.report())
+}
