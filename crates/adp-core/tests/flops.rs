@@ -6,7 +6,7 @@ use adp_core::score::Heads;
 use adp_core::select::Rounding;
 
 fn oft() -> ModelCost {
-    ModelCost::preset("openvla-oft-7b").unwrap()
+    ModelCost::preset("openvla-oft-7b").expect("the preset exists")
 }
 
 /// The paper's FLOPs-ratio column (its "Speedup" column), ρ = 0.3 … 0.7.

@@ -168,9 +168,9 @@ fn assert_same_selection(fast: &[f32], reference: &[f32], views: &[usize], ratio
         split: Some(vec![0.4, 0.6]),
         ..SelectConfig::default()
     };
-    let plan = cfg.plan(fast.len()).unwrap();
-    let a = plan.select(fast).unwrap();
-    let b = plan.select(reference).unwrap();
+    let plan = cfg.plan(fast.len()).expect("plan");
+    let a = plan.select(fast).expect("selection");
+    let b = plan.select(reference).expect("selection");
     for (range, &quota) in plan.views().iter().zip(plan.quotas()) {
         let in_view = |kept: &[usize]| {
             kept.iter()
@@ -297,6 +297,23 @@ fn factorised_and_naive_agree_at_model_like_shapes() {
             }
         }
     }
+}
+
+/// OpenVLA-OFT shapes (Llama-2-7B layer 0): D = 4096, 32 heads of 128, 35 text tokens,
+/// 512 vision tokens. The module docs quote this agreement.
+#[test]
+fn factorised_and_naive_agree_at_openvla_oft_shapes() {
+    let mut rng = Rng(7);
+    let (hidden, heads, text_len, vision_len) = (4096, Heads::mha(32, 128), 35, 512);
+    let layer = Layer::new(&mut rng, hidden, heads, false, true);
+    let text = rng.states(text_len, hidden);
+    let vision = rng.states(vision_len, hidden);
+    let fast = score_hidden(&text, text_len, &vision, vision_len, layer.weights(), heads).unwrap();
+    let slow =
+        naive::score_hidden(&text, text_len, &vision, vision_len, layer.weights(), heads).unwrap();
+    let err = rel_err(&fast, &widen(&slow));
+    assert!(err < 1e-5, "{err}");
+    assert_same_selection(&fast, &slow, &[256, 256], 0.5);
 }
 
 #[test]
