@@ -28,4 +28,7 @@ pub mod select;
 pub use config::{Config, GateConfig};
 pub use decision::{Decision, Reason, State, Thresholds};
 pub use error::{Error, Result};
+pub use flops::ModelCost;
 pub use gate::Gate;
+pub use score::{Heads, LayerWeights, Query, RmsNorm};
+pub use select::{Plan, SelectConfig};
