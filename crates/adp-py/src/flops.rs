@@ -1,0 +1,104 @@
+//! `adp.flops`: the cost model of a pruned forward pass (SPEC §7), over
+//! `adp_core::flops`.
+
+use adp_core::flops::{ModelCost, Scoring};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+use serde_json::Value;
+
+use crate::convert;
+use crate::errors::{self, core};
+
+fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
+    if let Ok(name) = obj.cast::<PyString>() {
+        let name = &*name.to_cow()?;
+        return ModelCost::preset(name).ok_or_else(|| {
+            errors::config(format!(
+                "unknown model {name:?}; presets are {}",
+                ModelCost::preset_names().join(", ")
+            ))
+        });
+    }
+    let dict = obj.cast::<PyDict>().map_err(|_| {
+        errors::input_type(
+            "model",
+            format!(
+                "expected a preset name or a dict describing the model, got {}",
+                convert::type_name(obj)
+            ),
+        )
+    })?;
+    let map = convert::dict_to_json(dict, "model")?;
+    serde_json::from_value(Value::Object(map)).map_err(|e| errors::config(format!("model: {e}")))
+}
+
+fn scoring(s: &str) -> PyResult<Scoring> {
+    match s {
+        "naive" => Ok(Scoring::Naive),
+        "factorised" => Ok(Scoring::Factorised),
+        "cached" => Ok(Scoring::Cached),
+        "free" => Ok(Scoring::Free),
+        other => Err(errors::value(
+            "scoring",
+            format!("expected 'naive', 'factorised', 'cached' or 'free', got {other:?}"),
+        )),
+    }
+}
+
+/// The cost model (SPEC §7) for keep ratio `ratio` and a share `pruned_share` of pruned
+/// forwards: per layer `F(S) = 2·S²·D + 4·S·D² + 6·S·D·M`, `F_base = H·F(S)`,
+/// `F_ADP = F_score + H·F(S')` with `S' = S − L_vis + k`, and the FLOPs ratio
+/// `F_base / (γ·F_ADP + (1 − γ)·F_base)`.
+///
+/// `model`: a preset name (`"openvla-oft-7b"`) or a dict with `name`, `layers`, `hidden`,
+/// `intermediate`, `heads` (`{"heads", "kv_heads", "head_dim"}`) and `sequence`
+/// (`{"bos", "vision", "proprio", "text", "action", "stop"}`). `scoring`: how `F_score` is
+/// counted: `"naive"` (projections and `Q·Kᵀ`, the paper's count), `"factorised"`,
+/// `"cached"` (query built once per instruction), `"free"`. Returns a dict: `model`,
+/// `ratio`, `pruned_share`, `kept`, `sequence_len`, `pruned_sequence_len`, `base_flops`,
+/// `score_flops`, `pruned_flops`, `mean_flops`, `flops_ratio`.
+#[pyfunction]
+#[pyo3(signature = (ratio, pruned_share, model = None, rounding = "official", scoring = "naive"))]
+pub fn flops<'py>(
+    py: Python<'py>,
+    ratio: f64,
+    pruned_share: f64,
+    model: Option<&Bound<'py, PyAny>>,
+    rounding: &str,
+    scoring: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let model = match model {
+        Some(m) if !m.is_none() => self::model(m)?,
+        _ => ModelCost::preset("openvla-oft-7b")
+            .ok_or_else(|| errors::config("the openvla-oft-7b preset is missing"))?,
+    };
+    let rounding = match rounding {
+        "official" => adp_core::select::Rounding::Official,
+        "paper" => adp_core::select::Rounding::Paper,
+        other => {
+            return Err(errors::value(
+                "rounding",
+                format!("expected 'official' or 'paper', got {other:?}"),
+            ));
+        }
+    };
+    let report = core(model.report(ratio, pruned_share, rounding, self::scoring(scoring)?))?;
+    let value = serde_json::to_value(report)
+        .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
+    convert::json_to_py(py, &value)
+}
+
+/// The model description of a cost-model preset, as a dict (see `flops`).
+#[pyfunction]
+#[pyo3(signature = (name = "openvla-oft-7b"))]
+pub fn flops_model<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    let model = ModelCost::preset(name).ok_or_else(|| {
+        errors::config(format!(
+            "unknown model {name:?}; presets are {}",
+            ModelCost::preset_names().join(", ")
+        ))
+    })?;
+    let value = serde_json::to_value(model)
+        .map_err(|e| errors::value("model", format!("does not serialise: {e}")))?;
+    convert::json_to_py(py, &value)
+}

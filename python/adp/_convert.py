@@ -1,0 +1,59 @@
+"""How adp reads array arguments that it cannot read in place.
+
+The Rust extension reads a C-contiguous, aligned NumPy array of the expected dtype
+(``float32``; action chunks also ``float64``) in place, without a copy. Everything else
+comes here once and is converted once:
+
+- a torch tensor: ``tensor.detach()``; moved to the CPU and cast with one ``.to(...)``
+  when it is on another device or of another dtype (``bfloat16``, ``float16``, ...);
+  then ``.numpy()``, which shares the tensor's memory (a contiguous ``float32`` CPU
+  tensor is therefore never copied);
+- anything else (another dtype, a strided or reversed view, a list):
+  ``numpy.ascontiguousarray(obj, dtype=dtype)``.
+
+Complex values, strings and objects NumPy cannot turn into numbers raise
+:class:`adp.InputTypeError` naming the argument.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+
+from adp._errors import InputTypeError
+
+__all__ = ["as_array"]
+
+
+def _torch_to_numpy(obj: Any, dtype: str) -> Any:
+    torch = sys.modules.get("torch")
+    if torch is None or not isinstance(obj, torch.Tensor):
+        return None
+    target = getattr(torch, dtype)
+    tensor = obj.detach()
+    if tensor.is_complex():
+        return obj  # rejected below with the other complex inputs
+    if tensor.device.type != "cpu" or tensor.dtype != target:
+        tensor = tensor.to(device="cpu", dtype=target)
+    return tensor.numpy()
+
+
+def as_array(obj: Any, name: str, dtype: str) -> np.ndarray:
+    """Returns ``obj`` as a C-contiguous array of ``dtype`` (see the module docs)."""
+    converted = _torch_to_numpy(obj, dtype)
+    if converted is not None:
+        obj = converted
+    kind = getattr(getattr(obj, "dtype", None), "kind", None)
+    if kind == "c" or isinstance(obj, complex):
+        raise InputTypeError(f"{name}: expected real numbers, got complex values")
+    if isinstance(obj, (str, bytes)):
+        raise InputTypeError(f"{name}: expected a numeric array, got {type(obj).__name__}")
+    try:
+        return np.ascontiguousarray(obj, dtype=dtype)
+    except (TypeError, ValueError) as e:
+        raise InputTypeError(
+            f"{name}: expected a numeric array (numpy array, torch tensor or nested list), "
+            f"got {type(obj).__name__}: {e}"
+        ) from e

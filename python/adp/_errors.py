@@ -1,0 +1,59 @@
+"""The exceptions adp raises, all under :class:`AdpError`.
+
+Each also derives from the built-in exception a caller would expect, so code that
+catches ``ValueError`` or ``TypeError`` keeps working:
+
+- :class:`ShapeError` (``ValueError``): an array has the wrong shape or length; the
+  message names the argument and the expected shape, e.g.
+  ``actions: expected an array of shape (ω, 7) with ω ≥ 1, got shape (8, 6)``.
+- :class:`InvalidValueError` (``ValueError``): a value is outside its domain (a keep
+  ratio outside (0, 1], a NaN score, a configuration the quota repair cannot settle).
+- :class:`ConfigError` (``ValueError``): a configuration (preset, override, file) names
+  an unknown key or value.
+- :class:`InputTypeError` (``TypeError``): an argument is not of a kind adp can read
+  (not numeric, not a path or a dict, ...).
+- :class:`LogError` (``OSError``): writing an MCAP log failed.
+
+A NaN or infinite *action* or *position* is never an error: the gate turns it into a
+full-vision decision with reason ``invalid_input``.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AdpError",
+    "ConfigError",
+    "InputTypeError",
+    "InvalidValueError",
+    "LogError",
+    "ShapeError",
+]
+
+
+class AdpError(Exception):
+    """Base class of every exception adp raises."""
+
+
+class ShapeError(AdpError, ValueError):
+    """An array has the wrong shape or length."""
+
+
+class InvalidValueError(AdpError, ValueError):
+    """A value is outside its domain."""
+
+
+class ConfigError(AdpError, ValueError):
+    """A configuration names an unknown key or value, or cannot be read."""
+
+
+class InputTypeError(AdpError, TypeError):
+    """An argument is not of a kind adp can read."""
+
+
+class LogError(AdpError, OSError):
+    """Writing or reading an MCAP log failed."""
+
+
+for _cls in (AdpError, ShapeError, InvalidValueError, ConfigError, InputTypeError, LogError):
+    _cls.__module__ = "adp"  # shown as adp.ShapeError in tracebacks; pickles by that name
+del _cls
