@@ -67,6 +67,55 @@ pub(crate) fn stream_sum(data: &[f32]) -> f64 {
     }
 }
 
+/// Rows summed in `f32` lanes by [`column_sums`] before folding into `f64`.
+const ROW_GROUP: usize = 16;
+
+/// Column sums of a row-major block of rows `dim` wide (`Σ_t x_t`): `f32` lanes over
+/// groups of [`ROW_GROUP`] rows, folded into `f64`.
+pub(crate) fn column_sums(rows: &[f32], dim: usize) -> Vec<f64> {
+    let mut total = vec![0.0_f64; dim];
+    if dim > 0 {
+        Arch::new().dispatch(ColumnSums {
+            rows,
+            dim,
+            total: &mut total,
+        });
+    }
+    total
+}
+
+struct ColumnSums<'a> {
+    rows: &'a [f32],
+    dim: usize,
+    total: &'a mut [f64],
+}
+
+impl WithSimd for ColumnSums<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let Self { rows, dim, total } = self;
+        let mut partial = vec![0.0_f32; dim];
+        for group in rows.chunks(ROW_GROUP * dim) {
+            partial.fill(0.0);
+            for row in group.chunks_exact(dim) {
+                let (ph, pt) = S::as_mut_simd_f32s(&mut partial);
+                let (rh, rt) = S::as_simd_f32s(row);
+                for (p, &r) in ph.iter_mut().zip(rh) {
+                    *p = simd.add_f32s(*p, r);
+                }
+                for (p, &r) in pt.iter_mut().zip(rt) {
+                    *p += r;
+                }
+            }
+            for (t, &p) in total.iter_mut().zip(&partial) {
+                *t += f64::from(p);
+            }
+        }
+    }
+}
+
 struct MapRows<'a> {
     rows: &'a [f32],
     map: RowMap<'a>,
@@ -241,6 +290,21 @@ mod tests {
                         "{rows}x{dim}: {got} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn column_sums_match_a_plain_sum() {
+        for &(rows, dim) in &[(0, 3), (1, 1), (35, 4096), (17, 13), (40, 1031)] {
+            let x = data(rows * dim, 5);
+            let got = column_sums(&x, dim);
+            for (j, &got) in got.iter().enumerate() {
+                let want: f64 = (0..rows).map(|r| f64::from(x[r * dim + j])).sum();
+                assert!(
+                    (got - want).abs() <= 1e-5,
+                    "{rows}x{dim} column {j}: {got} vs {want}"
+                );
             }
         }
     }

@@ -60,12 +60,15 @@
 //!
 //! Inputs and outputs are `f32`. The matrix–vector products `W_Q·s` and `W_Kᵀ·u` run in
 //! faer (SIMD, threaded over the rayon pool for large weights) and accumulate in `f32`:
-//! each output element is one length-`D` dot product of well-scaled values. Where
-//! cancellation matters, the sums are `f64`: the sum of squares of every RMSNorm, the
-//! sum of normalised text states `s`, the sum of query heads `u`, the bias term `u·b_K`,
-//! and every token's final dot product (lane-wise `f32` partial sums over blocks of
-//! 1024 floats, folded into `f64`). On random inputs at OpenVLA-OFT shapes the factorised
-//! scores agree with the naive ones to better than `1e-5` of the largest score.
+//! each output element is one length-`D` (or `N_kv·d`) dot product of well-scaled
+//! values. Where cancellation matters, the sums are `f64`: the sum of squares of every
+//! RMSNorm, the sum of normalised text states `s`, the sum of query heads `u`, the bias
+//! term `u·b_K`, and every token's final dot product. The streaming passes keep `f32`
+//! lanes only over short runs and fold them into `f64`: a token's dot product and sum
+//! of squares over blocks of 1024 floats, the sum of text projections in
+//! [`score_projections`] over groups of 16 tokens. On random inputs at OpenVLA-OFT
+//! shapes the factorised scores agree with the naive ones to about `1e-6` of the
+//! largest score (the tests require `1e-5`).
 //!
 //! Non-finite inputs are not checked here (the check would cost a second pass); they
 //! give non-finite scores, which [`crate::select`] rejects.
@@ -514,13 +517,10 @@ pub fn score_projections_into(
     check_matrix("q", q.len(), text_len, heads.q_dim())?;
     check_matrix("k", k.len(), vision_len, heads.kv_dim())?;
     check_vector("out", out.len(), vision_len)?;
-    let mut q_bar = vec![0.0_f64; heads.q_dim()];
-    for row in q.chunks_exact(heads.q_dim()) {
-        for (s, &x) in q_bar.iter_mut().zip(row) {
-            *s += f64::from(x);
-        }
-    }
-    let q_bar: Vec<f32> = q_bar.iter().map(|&x| x as f32).collect();
+    let q_bar: Vec<f32> = kernel::column_sums(q, heads.q_dim())
+        .iter()
+        .map(|&x| x as f32)
+        .collect();
     let u: Vec<f32> = group_sum(&q_bar, &heads)
         .iter()
         .map(|&x| x as f32)
