@@ -1,0 +1,144 @@
+//! The command line, as clap definitions.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::engine::Mode;
+
+/// The exit codes, shown in `--help` and in the project's CLI docs.
+pub const EXIT_CODES: &str = "\
+Exit codes:
+  0  replayed; the audit (when the log holds run-time decisions) agrees
+  1  the audit found a mismatch between logged and replayed decisions
+  2  bad usage or bad input: unreadable file, not an MCAP log, nothing replayable
+     (no action chunks or poses, or no window closed), bad config
+  3  the file is damaged (cut, unfinished, or with damaged chunks): what was intact
+     was replayed and printed, and stderr says where the data ended
+With several files the most serious outcome wins: 2, then 1, then 3, then 0.";
+
+/// Replay and audit ADP gate decisions from MCAP robot logs.
+#[derive(Debug, Parser)]
+#[command(name = "adp-cli", version, about, after_help = EXIT_CODES)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Replay a log's chunks or poses through a gate, print its decisions, and audit them
+    /// against the decisions logged at run time.
+    #[command(after_help = EXIT_CODES)]
+    Replay(ReplayArgs),
+    /// List a log's channels and schemas, and whether replay can use each.
+    #[command(after_help = "Exit codes: 0 read to its end, 2 bad input, 3 damaged file.")]
+    Inspect(InspectArgs),
+}
+
+/// Where the log's data is: topics and field paths (defaults: discovered by schema).
+#[derive(Debug, Clone, Default, Args)]
+pub struct TopicArgs {
+    /// Read action chunks from this topic (default: the channel whose schema is an
+    /// action chunk).
+    #[arg(long, value_name = "TOPIC")]
+    pub actions_topic: Option<String>,
+    /// Read end-effector poses from this topic (default: the channel whose schema is a
+    /// pose).
+    #[arg(long, value_name = "TOPIC")]
+    pub pose_topic: Option<String>,
+    /// Read run-time decisions from this topic (default: the adp.GateDecision channel).
+    #[arg(long, value_name = "TOPIC")]
+    pub decision_topic: Option<String>,
+    /// Where the data is inside each message, as ROLE=PATH with ROLE `actions` or `pose`
+    /// (e.g. `actions=data`, `pose=pose.position`); may be repeated.
+    #[arg(long, value_name = "ROLE=PATH")]
+    pub field: Vec<String>,
+}
+
+/// `adp-cli replay`.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// MCAP log files.
+    #[arg(required = true, value_name = "FILE")]
+    pub files: Vec<PathBuf>,
+    /// Gate preset: official, official-avg or paper.
+    #[arg(long, default_value = "official", conflicts_with = "config")]
+    pub preset: String,
+    /// Gate config file: the project's TOML or JSON, or the reference implementation's
+    /// JSON as it is.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Source of motion (default: the preset's own when the log has it, else the other).
+    #[arg(long, value_enum)]
+    pub mode: Option<Mode>,
+    /// Actions per window (ω) for logs with poses but no action chunks (default: the
+    /// log's `omega` metadata).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub omega: Option<u64>,
+    /// Topics and fields.
+    #[command(flatten)]
+    pub topics: TopicArgs,
+    /// Print one JSON object per decision (JSON Lines) instead of the table.
+    #[arg(long, conflicts_with = "csv")]
+    pub json: bool,
+    /// Print the decisions as CSV instead of the table.
+    #[arg(long)]
+    pub csv: bool,
+    /// Draw the episode's timeline as an SVG figure (one input file only).
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Write the input plus the replayed decisions (topic /adp/replay/decision) as a new
+    /// MCAP file, for Foxglove (one input file only).
+    #[arg(long, value_name = "OUT.mcap")]
+    pub write: Option<PathBuf>,
+    /// Model of the FLOPs estimate (openvla-oft-7b).
+    #[arg(long, default_value = "openvla-oft-7b")]
+    pub model: String,
+    /// Keep ratio ρ of pruned windows for the FLOPs estimate (default: the config's
+    /// selector ratio, 0.75 for the presets).
+    #[arg(long, value_name = "RHO")]
+    pub ratio: Option<f64>,
+    /// Relative tolerance when the audit compares δ (plus 1e-12 m absolute).
+    #[arg(long, default_value_t = 1e-9, value_name = "REL")]
+    pub tolerance: f64,
+    /// Do not audit the decisions the log holds.
+    #[arg(long)]
+    pub no_audit: bool,
+    /// Files replayed at once (default: one per core).
+    #[arg(long, short = 'j', value_name = "N")]
+    pub jobs: Option<usize>,
+}
+
+/// `adp-cli inspect`.
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// An MCAP log file.
+    #[arg(value_name = "FILE")]
+    pub file: PathBuf,
+    /// Topics and fields, as for replay.
+    #[command(flatten)]
+    pub topics: TopicArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn definitions_are_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn help_lists_exit_codes() {
+        let help = Cli::command().render_long_help().to_string();
+        assert!(help.contains("Exit codes"), "{help}");
+    }
+}

@@ -1,0 +1,207 @@
+//! `adp-cli inspect FILE`: the log's channels and schemas, and for each whether `replay`
+//! can use it, and if not, why (from the reader's report).
+
+use std::fmt::Write as _;
+use std::io::Write;
+
+use adp_log::{ChannelUse, EndReason, Ending, ReadReport};
+use anyhow::{Context, Result, bail};
+
+use crate::cli::InspectArgs;
+use crate::commands::read_options;
+use crate::outcome::Outcome;
+use crate::replay::Integrity;
+
+/// Runs the command.
+pub fn run(args: &InspectArgs) -> Result<Outcome> {
+    let options = read_options(&args.topics)?;
+    let report = adp_log::inspect(&args.file, &options)
+        .with_context(|| format!("cannot inspect {}", args.file.display()))?;
+    if let Some(Ending::EndedEarly(e)) = &report.ending {
+        if matches!(e.reason, EndReason::Empty | EndReason::NotMcap { .. }) {
+            bail!("{}: {}", args.file.display(), e.reason);
+        }
+    }
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        serde_json::to_writer_pretty(&mut out, &report)?;
+        writeln!(out)?;
+    } else {
+        out.write_all(render(&args.file.display().to_string(), &report).as_bytes())?;
+    }
+    out.flush()?;
+    Ok(match Integrity::of_report(&report) {
+        Integrity::Damaged(why) => {
+            eprintln!("warning: {}: {why}", args.file.display());
+            Outcome::Damaged
+        }
+        _ => Outcome::Success,
+    })
+}
+
+/// The report as text.
+pub fn render(label: &str, r: &ReadReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "file      {label}");
+    let profile = if r.profile.is_empty() {
+        "(none)"
+    } else {
+        &r.profile
+    };
+    let library = if r.library.is_empty() {
+        "(none)"
+    } else {
+        &r.library
+    };
+    let _ = writeln!(s, "mcap      profile {profile}, library {library}");
+    let _ = writeln!(
+        s,
+        "read      {} bytes, {}",
+        r.bytes_read,
+        r.ending
+            .as_ref()
+            .map(|e| e.to_string())
+            .unwrap_or_else(|| "not finished".into())
+    );
+    if let Some((a, b)) = r.time_range {
+        let _ = writeln!(
+            s,
+            "time      {a} .. {b} ns ({:.3} s)",
+            b.saturating_sub(a) as f64 * 1e-9
+        );
+    }
+    let _ = writeln!(
+        s,
+        "events    {} chunks, {} poses, {} decisions",
+        r.events.chunks, r.events.poses, r.events.decisions
+    );
+    if let Some(m) = &r.metadata {
+        let version = m
+            .format_version
+            .map(|v| v.to_string())
+            .unwrap_or_else(|| "none".into());
+        let entries: Vec<String> = m
+            .entries
+            .iter()
+            .map(|(k, v)| {
+                let v = if v.chars().count() > 40 {
+                    format!("{}…", v.chars().take(40).collect::<String>())
+                } else {
+                    v.clone()
+                };
+                format!("{k}={v}")
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "metadata  adp format {version}{}{}",
+            if entries.is_empty() { "" } else { ": " },
+            entries.join(", ")
+        );
+    }
+    if !r.other_metadata.is_empty() {
+        let _ = writeln!(s, "other     metadata {}", r.other_metadata.join(", "));
+    }
+    if r.conventions.frame.is_some() || r.conventions.rotation.is_some() {
+        let _ = writeln!(
+            s,
+            "chunks    frame {}, rotation {}",
+            r.conventions.frame.as_deref().unwrap_or("?"),
+            r.conventions.rotation.as_deref().unwrap_or("?")
+        );
+    }
+    let _ = writeln!(s, "\nchannels  {}", r.channels.len());
+    let topic_w = r
+        .channels
+        .iter()
+        .map(|c| c.topic.chars().count())
+        .max()
+        .unwrap_or(5)
+        .clamp(5, 40);
+    let schema_w = r
+        .channels
+        .iter()
+        .map(|c| schema(c).chars().count())
+        .max()
+        .unwrap_or(6)
+        .clamp(6, 48);
+    let _ = writeln!(
+        s,
+        "{:>4}  {:<topic_w$}  {:<schema_w$}  {:>8}  replay",
+        "id", "topic", "schema", "messages"
+    );
+    for c in &r.channels {
+        let usage = match &c.usage {
+            ChannelUse::Used(role) => {
+                let mut u = format!("used: {role}");
+                if c.errors > 0 {
+                    let _ = write!(
+                        u,
+                        " ({} of {} could not be decoded: {})",
+                        c.errors,
+                        c.messages,
+                        c.first_error.as_deref().unwrap_or("?")
+                    );
+                }
+                u
+            }
+            ChannelUse::NotUsed(why) => format!("not used: {why}"),
+        };
+        let count = match c.declared_messages {
+            Some(d) if d != c.messages => format!("{} of {d}", c.messages),
+            _ => c.messages.to_string(),
+        };
+        let _ = writeln!(
+            s,
+            "{:>4}  {:<topic_w$}  {:<schema_w$}  {:>8}  {usage}",
+            c.id,
+            c.topic,
+            schema(c),
+            count
+        );
+    }
+    if !r.damaged.is_empty() {
+        let _ = writeln!(s, "\ndamaged   {} part(s) skipped", r.damaged.len());
+        for d in r.damaged.iter().take(20) {
+            let _ = writeln!(s, "  {d}");
+        }
+    }
+    if r.out_of_order > 0 {
+        let _ = writeln!(
+            s,
+            "\nnote      {} events came out of log-time order",
+            r.out_of_order
+        );
+    }
+    for n in &r.notes {
+        let _ = writeln!(s, "note      {n}");
+    }
+    let _ = writeln!(
+        s,
+        "\nreplay    {}",
+        match r.no_events_reason() {
+            Some(why) => format!("nothing to replay: {why}"),
+            None if r.events.chunks + r.events.poses == 0 =>
+                "nothing to replay: the log holds decisions but no chunks or poses".into(),
+            None => {
+                let mut modes = Vec::new();
+                if r.events.poses > 0 {
+                    modes.push("observed");
+                }
+                if r.events.chunks > 0 {
+                    modes.push("commanded");
+                }
+                format!("can replay in {} mode", modes.join(" or "))
+            }
+        }
+    );
+    s
+}
+
+fn schema(c: &adp_log::ChannelReport) -> String {
+    match (&c.schema_name, &c.schema_encoding) {
+        (Some(n), Some(e)) if !e.is_empty() => format!("{n} ({e}, {})", c.message_encoding),
+        (Some(n), _) => format!("{n} ({})", c.message_encoding),
+        (None, _) => format!("(none) ({})", c.message_encoding),
+    }
+}

@@ -1,0 +1,61 @@
+//! How a command ended, short of an error. `main` maps it to the exit code.
+
+/// The outcome of a command that ran to its end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything replayed and, when audited, agreed (exit 0).
+    Success,
+    /// The audit found a mismatch (exit 1).
+    Mismatch,
+    /// A file was damaged; what was intact was replayed (exit 3).
+    Damaged,
+    /// With several files: at least one could not be replayed (exit 2).
+    Failed,
+}
+
+impl Outcome {
+    /// The exit code (see [`crate::cli::EXIT_CODES`]).
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Outcome::Success => 0,
+            Outcome::Mismatch => 1,
+            Outcome::Failed => 2,
+            Outcome::Damaged => 3,
+        }
+    }
+
+    fn severity(self) -> u8 {
+        match self {
+            Outcome::Success => 0,
+            Outcome::Damaged => 1,
+            Outcome::Mismatch => 2,
+            Outcome::Failed => 3,
+        }
+    }
+
+    /// The more serious of two outcomes: failed, then mismatch, then damaged, then success.
+    pub fn worst(self, other: Outcome) -> Outcome {
+        if other.severity() > self.severity() {
+            other
+        } else {
+            self
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn precedence() {
+        use Outcome::*;
+        assert_eq!(Success.worst(Damaged), Damaged);
+        assert_eq!(Damaged.worst(Mismatch), Mismatch);
+        assert_eq!(Failed.worst(Mismatch), Failed);
+        assert_eq!(
+            [Success, Damaged, Mismatch, Failed].map(Outcome::exit_code),
+            [0, 3, 1, 2]
+        );
+    }
+}

@@ -1,0 +1,120 @@
+//! CSV: the JSON Lines fields as columns, thresholds flattened, empty cells for absent
+//! values; numbers in their shortest exact form.
+
+use std::io::Write;
+
+use anyhow::Result;
+
+use crate::engine::Record;
+use crate::replay::Observer;
+
+/// The header row (without a `file` column).
+pub const HEADER: &str =
+    "window,closed_window,log_time,state,reason,delta,mean,ema,max,min,raw,streak";
+
+fn num(v: Option<f64>) -> String {
+    v.map(|v| v.to_string()).unwrap_or_default()
+}
+
+/// A file name as a CSV field (quoted when it needs to be).
+pub fn field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// One record as a CSV row (with a leading file column when `file` is given).
+pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> Result<()> {
+    let d = &record.decision;
+    let t = &d.thresholds;
+    if let Some(f) = file {
+        write!(out, "{},", field(f))?;
+    }
+    writeln!(
+        out,
+        "{},{},{},{},{},{},{},{},{},{},{},{}",
+        d.window,
+        d.closed_window(),
+        record.log_time,
+        d.state,
+        d.reason,
+        num(d.delta),
+        num(t.mean),
+        num(t.ema),
+        num(t.max),
+        num(t.min),
+        d.raw.map(|s| s.as_str()).unwrap_or(""),
+        d.streak
+    )?;
+    Ok(())
+}
+
+/// An observer that writes CSV rows (the header once, unless `header` is false).
+pub struct Csv<W> {
+    out: W,
+    file: Option<String>,
+    header: bool,
+}
+
+impl<W: Write> Csv<W> {
+    /// Writes to `out`; `file` adds a leading file column; `header` writes the header row
+    /// before the first row.
+    pub fn new(out: W, file: Option<String>, header: bool) -> Self {
+        Csv { out, file, header }
+    }
+
+    /// The writer back.
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+/// The header row, with a file column when `with_file`.
+pub fn header(with_file: bool) -> String {
+    if with_file {
+        format!("file,{HEADER}")
+    } else {
+        HEADER.to_string()
+    }
+}
+
+impl<W: Write> Observer for Csv<W> {
+    fn record(&mut self, record: &Record) -> Result<()> {
+        if self.header {
+            self.header = false;
+            writeln!(self.out, "{}", header(self.file.is_some()))?;
+        }
+        write_row(&mut self.out, record, self.file.as_deref())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use adp_core::{Decision, Reason, State, Thresholds};
+
+    #[test]
+    fn rows() {
+        let record = Record {
+            log_time: 7,
+            decision: Decision {
+                window: 2,
+                state: State::Full,
+                reason: Reason::InvalidInput,
+                delta: None,
+                thresholds: Thresholds::default(),
+                raw: None,
+                streak: 0,
+            },
+        };
+        let mut out = Vec::new();
+        write_row(&mut out, &record, Some("a,b.mcap")).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "\"a,b.mcap\",2,1,7,full,invalid_input,,,,,,,0\n"
+        );
+        assert_eq!(HEADER.split(',').count(), 12);
+    }
+}

@@ -1,0 +1,170 @@
+//! The table people read: a header naming the file, the gate, the mode and the topics,
+//! then one row per decision. The header is written with the first row, so a replay that
+//! decides nothing writes nothing.
+
+use std::fmt::Write as _;
+use std::io::Write;
+
+use anyhow::Result;
+
+use crate::engine::{Mode, Record};
+use crate::render::{describe_gate, describe_kinematics, opt, threshold, threshold_columns};
+use crate::replay::{Observer, Start};
+
+/// Decimals of δ and thresholds (metres: micrometre resolution).
+pub const DIGITS: usize = 6;
+
+/// The header lines of a replay.
+pub fn header(start: &Start<'_>) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "replay  {}", start.label);
+    let _ = writeln!(
+        s,
+        "gate    {}: {}",
+        start.gate_label,
+        describe_gate(start.gate)
+    );
+    let topic = |t: &Option<String>| t.clone().unwrap_or_else(|| "(none)".into());
+    let mode = match (start.mode, start.poses_only) {
+        (Mode::Commanded, _) => format!(
+            "commanded: chunks on {} ({})",
+            topic(&start.topics.actions),
+            describe_kinematics(start.gate)
+        ),
+        (Mode::Observed, Some(omega)) => format!(
+            "observed: poses on {}, windows of ω = {omega} steps",
+            topic(&start.topics.poses)
+        ),
+        (Mode::Observed, None) => format!(
+            "observed: poses on {}, windows from chunks on {}",
+            topic(&start.topics.poses),
+            topic(&start.topics.actions)
+        ),
+    };
+    let _ = writeln!(s, "mode    {mode} ({})", start.mode_why);
+    if let Some(t) = &start.topics.decisions {
+        let _ = writeln!(s, "audit   against the run-time decisions on {t}");
+    }
+    let _ = writeln!(
+        s,
+        "window 1 runs {}; t in seconds from the first message; δ and thresholds in metres",
+        start.initial
+    );
+    s
+}
+
+/// The column titles and rule line for a rule's thresholds.
+pub fn column_titles(columns: &[&str]) -> String {
+    let mut s = format!(
+        "{:>6}  {:>9}  {:<6}  {:<20}  {:>10}",
+        "window", "t (s)", "state", "reason", "δ"
+    );
+    for c in columns {
+        let _ = write!(s, "  {c:>10}");
+    }
+    let _ = write!(s, "  {:>6}", "streak");
+    s
+}
+
+/// One row.
+pub fn row(record: &Record, t0: u64, columns: &[&str]) -> String {
+    let d = &record.decision;
+    let t = record.log_time.saturating_sub(t0) as f64 * 1e-9;
+    let mut s = format!(
+        "{:>6}  {:>9.3}  {:<6}  {:<20}  {:>10}",
+        d.window,
+        t,
+        d.state.as_str(),
+        d.reason.as_str(),
+        opt(d.delta, DIGITS)
+    );
+    for c in columns {
+        let _ = write!(s, "  {:>10}", opt(threshold(&d.thresholds, c), DIGITS));
+    }
+    let _ = write!(s, "  {:>6}", d.streak);
+    s
+}
+
+/// An observer that writes the table.
+pub struct Table<W> {
+    out: W,
+    pending: Option<String>,
+    columns: &'static [&'static str],
+    t0: u64,
+}
+
+impl<W: Write> Table<W> {
+    /// Writes to `out`.
+    pub fn new(out: W) -> Self {
+        Table {
+            out,
+            pending: None,
+            columns: &[],
+            t0: 0,
+        }
+    }
+
+    /// Whether any row was written.
+    pub fn started(&self) -> bool {
+        self.pending.is_none()
+    }
+
+    /// The writer back.
+    pub fn into_inner(self) -> W {
+        self.out
+    }
+}
+
+impl<W: Write> Observer for Table<W> {
+    fn start(&mut self, start: &Start<'_>) -> Result<()> {
+        self.columns = threshold_columns(start.gate.rule);
+        self.t0 = start.first_time.unwrap_or(0);
+        self.pending = Some(format!(
+            "{}\n{}\n",
+            header(start),
+            column_titles(self.columns)
+        ));
+        Ok(())
+    }
+
+    fn record(&mut self, record: &Record) -> Result<()> {
+        if let Some(h) = self.pending.take() {
+            self.out.write_all(h.as_bytes())?;
+        }
+        writeln!(self.out, "{}", row(record, self.t0, self.columns))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use adp_core::{Decision, Reason, State, Thresholds};
+
+    #[test]
+    fn row_aligns_with_titles() {
+        let record = Record {
+            log_time: 1_500_000_000,
+            decision: Decision {
+                window: 12,
+                state: State::Pruned,
+                reason: Reason::MiddlePrune,
+                delta: Some(0.0123456),
+                thresholds: Thresholds {
+                    max: Some(0.02),
+                    min: Some(0.01),
+                    ..Thresholds::default()
+                },
+                raw: Some(State::Pruned),
+                streak: 1,
+            },
+        };
+        let cols = ["max", "min"];
+        let titles = column_titles(&cols);
+        let r = row(&record, 500_000_000, &cols);
+        assert_eq!(titles.chars().count(), r.chars().count(), "\n{titles}\n{r}");
+        assert!(r.contains("1.000"), "{r}");
+        assert!(r.contains("0.012346"), "{r}");
+        assert!(r.contains("middle_prune"), "{r}");
+    }
+}

@@ -1,0 +1,554 @@
+//! Replaying one log: read its events, choose the source of motion, run the gate loop,
+//! audit the logged decisions, and hand everything to an [`Observer`] as it happens.
+//!
+//! Reading streams: the file is read in bounded pieces, events come out in log-time order,
+//! and nothing per window is kept here but what the audit has not matched yet. The source
+//! of motion is chosen from the first events (SPEC §4: the preset's own source when the
+//! log has it, the other otherwise, unless the caller names one): the loop waits until it
+//! has seen the kinds of event it needs to decide, holding at most [`LOOKAHEAD`] events;
+//! past that it reads on to learn what the log holds and starts over in the right mode.
+
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use adp_core::config::Source as MotionSource;
+use adp_core::{Gate, GateConfig, Reason, State};
+use adp_log::{Ending, Event, EventReader, LoggedDecision, ReadOptions, ReadReport, Role};
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::ProgressBar;
+
+use crate::audit::{self, Audit, Logged, Replayed, Tolerance};
+use crate::engine::{Engine, Input, Mode, Record, Tally};
+
+/// Events held while the source of motion is not decided yet.
+pub const LOOKAHEAD: usize = 4096;
+
+/// Where a log's bytes come from.
+#[derive(Debug, Clone)]
+pub enum Source {
+    /// A file.
+    Path(PathBuf),
+    /// Bytes in memory.
+    Bytes(Arc<[u8]>),
+}
+
+impl Source {
+    /// How the source is named in reports.
+    pub fn label(&self) -> String {
+        match self {
+            Source::Path(p) => p.display().to_string(),
+            Source::Bytes(_) => "<memory>".into(),
+        }
+    }
+
+    fn reader(
+        &self,
+        options: &ReadOptions,
+        progress: Option<&ProgressBar>,
+    ) -> Result<EventReader<Box<dyn Read + Send>>> {
+        let input: Box<dyn Read + Send> = match self {
+            Source::Path(p) => {
+                let file = File::open(p).with_context(|| format!("cannot open {}", p.display()))?;
+                match progress {
+                    Some(bar) => Box::new(Counting {
+                        inner: file,
+                        bar: bar.clone(),
+                    }),
+                    None => Box::new(file),
+                }
+            }
+            Source::Bytes(b) => Box::new(std::io::Cursor::new(Arc::clone(b))),
+        };
+        Ok(EventReader::new(input, options)?)
+    }
+}
+
+/// A reader that adds the bytes it reads to a progress bar.
+struct Counting<R> {
+    inner: R,
+    bar: ProgressBar,
+}
+
+impl<R: Read> Read for Counting<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.bar.inc(n as u64);
+        Ok(n)
+    }
+}
+
+/// How to replay: the gate, the source of motion, the topics, the audit.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The gate's configuration.
+    pub gate: GateConfig,
+    /// How the configuration is named in reports (`official preset`, `config gate.toml`).
+    pub gate_label: String,
+    /// The source of motion the caller insists on, if any.
+    pub mode: Option<Mode>,
+    /// ω for logs with poses but no chunks (else the log's `omega` metadata).
+    pub omega: Option<usize>,
+    /// Topics and fields.
+    pub read: ReadOptions,
+    /// Whether to audit logged decisions.
+    pub audit: bool,
+    /// δ tolerance of the audit.
+    pub tolerance: Tolerance,
+}
+
+impl Setup {
+    /// A setup for a named preset, with the defaults of everything else.
+    pub fn preset(name: &str) -> Result<Self> {
+        Ok(Setup {
+            gate: GateConfig::preset(name)?,
+            gate_label: format!("{name} preset"),
+            mode: None,
+            omega: None,
+            read: ReadOptions::default(),
+            audit: true,
+            tolerance: Tolerance::default(),
+        })
+    }
+
+    fn preferred(&self) -> Mode {
+        match self.gate.source {
+            MotionSource::Observed => Mode::Observed,
+            MotionSource::Commanded => Mode::Commanded,
+        }
+    }
+}
+
+/// The topics a replay reads, as far as the reader knew them when the replay started.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Topics {
+    /// Action chunks.
+    pub actions: Option<String>,
+    /// Poses.
+    pub poses: Option<String>,
+    /// Logged decisions.
+    pub decisions: Option<String>,
+}
+
+impl Topics {
+    fn from_report(r: &ReadReport) -> Self {
+        let topic = |role| r.channel_for(role).map(|c| c.topic.clone());
+        Topics {
+            actions: topic(Role::Actions),
+            poses: topic(Role::Poses),
+            decisions: topic(Role::Decisions),
+        }
+    }
+}
+
+/// What an [`Observer`] learns when the replay starts.
+#[derive(Debug, Clone)]
+pub struct Start<'a> {
+    /// The log's name.
+    pub label: &'a str,
+    /// The source of motion.
+    pub mode: Mode,
+    /// `Some(ω)` when an observed replay cuts a chunk-less log into windows of ω steps.
+    pub poses_only: Option<usize>,
+    /// Why this mode (e.g. "the preset's source" or "the log has no poses").
+    pub mode_why: &'a str,
+    /// The gate's configuration.
+    pub gate: &'a GateConfig,
+    /// How the configuration is named.
+    pub gate_label: &'a str,
+    /// The topics read.
+    pub topics: &'a Topics,
+    /// Log time of the first event, ns.
+    pub first_time: Option<u64>,
+    /// The state window 1 runs with.
+    pub initial: State,
+}
+
+/// Receives a replay as it happens. Every method has a default that does nothing.
+pub trait Observer {
+    /// The replay starts (the mode is chosen).
+    fn start(&mut self, _start: &Start<'_>) -> Result<()> {
+        Ok(())
+    }
+    /// An event of the log, in log-time order (before the decision it may cause).
+    fn event(&mut self, _event: &Event) -> Result<()> {
+        Ok(())
+    }
+    /// A replayed decision.
+    fn record(&mut self, _record: &Record) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// An observer that does nothing.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Ignore;
+
+impl Observer for Ignore {}
+
+/// Whether the file's data was read whole.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Integrity {
+    /// Read to its end.
+    Intact,
+    /// Every message was read, but the summary or footer is damaged or missing.
+    DataIntact(String),
+    /// Data is missing: the file is cut or unfinished, or chunks were skipped.
+    Damaged(String),
+}
+
+impl Integrity {
+    /// Whether data is missing.
+    pub fn is_damaged(&self) -> bool {
+        matches!(self, Integrity::Damaged(_))
+    }
+
+    /// From a reader's report.
+    pub fn of_report(report: &ReadReport) -> Self {
+        let skipped = report.damaged.len();
+        let skipped_note = || {
+            let first = report
+                .damaged
+                .first()
+                .map(|d| format!(" (first at {d})"))
+                .unwrap_or_default();
+            format!("{skipped} damaged part(s) skipped{first}")
+        };
+        match &report.ending {
+            Some(Ending::EndedEarly(e)) if !e.after_data_end => {
+                let mut s = format!("data ended at byte {}: {}", e.offset, e.reason);
+                if skipped > 0 {
+                    s.push_str("; ");
+                    s.push_str(&skipped_note());
+                }
+                Integrity::Damaged(s)
+            }
+            _ if skipped > 0 => Integrity::Damaged(skipped_note()),
+            Some(Ending::EndedEarly(e)) => Integrity::DataIntact(e.to_string()),
+            _ => Integrity::Intact,
+        }
+    }
+}
+
+/// The result of replaying one log.
+#[derive(Debug, Clone)]
+pub struct FileReport {
+    /// The source of motion used.
+    pub mode: Mode,
+    /// `Some(ω)` for a chunk-less observed replay.
+    pub poses_only: Option<usize>,
+    /// The topics read.
+    pub topics: Topics,
+    /// Counts.
+    pub tally: Tally,
+    /// The state window 1 ran with.
+    pub initial: State,
+    /// The audit, when the log holds decisions and auditing is on.
+    pub audit: Option<audit::Report>,
+    /// Whether the data was read whole.
+    pub integrity: Integrity,
+    /// The reader's report.
+    pub read: ReadReport,
+    /// Log time of the first event, ns.
+    pub first_time: Option<u64>,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Seen {
+    chunks: bool,
+    poses: bool,
+    decisions: bool,
+}
+
+impl Seen {
+    fn add(&mut self, e: &Event) {
+        match e {
+            Event::Chunk(_) => self.chunks = true,
+            Event::Pose(_) => self.poses = true,
+            Event::Decision(_) => self.decisions = true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Plan {
+    mode: Mode,
+    /// Observed without chunks: cut poses into windows (ω found later).
+    poses_only: bool,
+    why: &'static str,
+}
+
+/// The mode, once the events seen so far decide it (`at_end`: no more will come).
+fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
+    let plan = |mode, poses_only, why| {
+        Some(Plan {
+            mode,
+            poses_only,
+            why,
+        })
+    };
+    match setup.mode {
+        Some(Mode::Commanded) => plan(Mode::Commanded, false, "asked for (--mode)"),
+        Some(Mode::Observed) if seen.chunks => plan(Mode::Observed, false, "asked for (--mode)"),
+        Some(Mode::Observed) if at_end => plan(
+            Mode::Observed,
+            true,
+            "asked for (--mode); the log has no action chunks",
+        ),
+        Some(Mode::Observed) => None,
+        None => match setup.preferred() {
+            Mode::Observed if seen.poses && seen.chunks => {
+                plan(Mode::Observed, false, "the config's source")
+            }
+            Mode::Commanded if seen.chunks => plan(Mode::Commanded, false, "the config's source"),
+            _ if !at_end => None,
+            Mode::Observed if seen.poses => plan(
+                Mode::Observed,
+                true,
+                "the config's source; the log has no action chunks",
+            ),
+            Mode::Observed if seen.chunks => plan(
+                Mode::Commanded,
+                false,
+                "the log has no poses for the config's source (observed)",
+            ),
+            Mode::Commanded if seen.poses => plan(
+                Mode::Observed,
+                true,
+                "the log has no action chunks for the config's source (commanded)",
+            ),
+            _ => None,
+        },
+    }
+}
+
+/// Why nothing could be replayed, when the log holds no chunk and no pose.
+fn nothing_to_replay(reader: &EventReader<Box<dyn Read + Send>>, seen: Seen) -> anyhow::Error {
+    let report = reader.report();
+    if let Some(Ending::EndedEarly(e)) = &report.ending {
+        if report.events.total() == 0 && report.channels.is_empty() {
+            return anyhow!("{}", e.reason);
+        }
+    }
+    if seen.decisions {
+        return anyhow!("the log holds decisions but no action chunks or poses to replay");
+    }
+    match report.no_events_reason() {
+        Some(why) => anyhow!("nothing to replay: {why}"),
+        None => anyhow!("nothing to replay: the log holds no action chunks or poses"),
+    }
+}
+
+/// Replays one log (see the [module docs](self)).
+///
+/// Errors (bad input, exit code 2) when the file cannot be opened, holds nothing to
+/// replay, or no window closed; damage inside the file is reported in
+/// [`FileReport::integrity`] instead.
+pub fn replay(source: &Source, setup: &Setup, observer: &mut dyn Observer) -> Result<FileReport> {
+    replay_with_progress(source, setup, observer, None)
+}
+
+/// [`replay`], adding the bytes read to a progress bar.
+pub fn replay_with_progress(
+    source: &Source,
+    setup: &Setup,
+    observer: &mut dyn Observer,
+    progress: Option<&ProgressBar>,
+) -> Result<FileReport> {
+    let mut reader = source.reader(&setup.read, progress)?;
+    let mut buffer: Vec<Event> = Vec::new();
+    let mut seen = Seen::default();
+    let mut plan = None;
+    let mut exhausted = false;
+    while plan.is_none() {
+        plan = decide(setup, seen, exhausted);
+        if plan.is_some() || exhausted {
+            break;
+        }
+        if buffer.len() >= LOOKAHEAD {
+            // Undecided after many events: learn what the log holds, then start over.
+            for e in reader.by_ref() {
+                seen.add(&e);
+            }
+            plan = decide(setup, seen, true);
+            let Some(p) = plan else {
+                return Err(nothing_to_replay(&reader, seen));
+            };
+            if let (Some(bar), Source::Path(p)) = (progress, source) {
+                // The file is read a second time.
+                bar.inc_length(std::fs::metadata(p).map(|m| m.len()).unwrap_or(0));
+            }
+            reader = source.reader(&setup.read, progress)?;
+            buffer.clear();
+            return run(source, setup, observer, reader, buffer, p);
+        }
+        match reader.next() {
+            Some(e) => {
+                seen.add(&e);
+                buffer.push(e);
+            }
+            None => exhausted = true,
+        }
+    }
+    let Some(plan) = plan else {
+        return Err(nothing_to_replay(&reader, seen));
+    };
+    run(source, setup, observer, reader, buffer, plan)
+}
+
+fn logged(log_time: u64, d: &LoggedDecision) -> Logged {
+    Logged {
+        window: d.window,
+        log_time,
+        state: match d.state {
+            adp_log::LoggedState::Full => State::Full,
+            adp_log::LoggedState::Pruned => State::Pruned,
+        },
+        reason: d.reason.as_str().parse::<Reason>().ok(),
+        delta: d.delta,
+    }
+}
+
+fn run(
+    source: &Source,
+    setup: &Setup,
+    observer: &mut dyn Observer,
+    mut reader: EventReader<Box<dyn Read + Send>>,
+    buffer: Vec<Event>,
+    plan: Plan,
+) -> Result<FileReport> {
+    let omega = if plan.poses_only {
+        let omega = setup
+            .omega
+            .or_else(|| reader.metadata().and_then(|m| m.omega()));
+        Some(omega.ok_or_else(|| {
+            anyhow!("the log has poses but no action chunks: give the window length with --omega N")
+        })?)
+    } else {
+        None
+    };
+    let gate = Gate::new(setup.gate.clone()).context("invalid gate config")?;
+    let initial = gate.state();
+    let mut engine = Engine::new(gate, plan.mode, omega);
+    let mut audit = setup
+        .audit
+        .then(|| Audit::new(setup.tolerance).with_initial(initial));
+    let topics = Topics::from_report(&reader.report());
+    let first_time = buffer.first().map(Event::log_time);
+    let label = source.label();
+    let mut started = false;
+    let mut first_time = first_time;
+    let mut audited = false;
+
+    let mut handle = |e: &Event,
+                      observer: &mut dyn Observer,
+                      engine: &mut Engine,
+                      audit: &mut Option<Audit>|
+     -> Result<()> {
+        if !started {
+            started = true;
+            first_time = first_time.or(Some(e.log_time()));
+            observer.start(&Start {
+                label: &label,
+                mode: plan.mode,
+                poses_only: omega,
+                mode_why: plan.why,
+                gate: &setup.gate,
+                gate_label: &setup.gate_label,
+                topics: &topics,
+                first_time,
+                initial,
+            })?;
+        }
+        observer.event(e)?;
+        let input = match e {
+            Event::Chunk(c) => Input::Chunk {
+                log_time: c.log_time,
+                actions: &c.actions,
+            },
+            Event::Pose(p) => Input::Pose {
+                log_time: p.log_time,
+                position: p.position,
+                orientation: p.orientation,
+            },
+            Event::Decision(d) => {
+                if let Some(a) = audit.as_mut() {
+                    audited = true;
+                    a.logged(logged(d.log_time, &d.decision));
+                }
+                return Ok(());
+            }
+        };
+        if let Some(r) = engine.push(input)? {
+            if let Some(a) = audit.as_mut() {
+                a.replayed(Replayed::from_decision(r.log_time, &r.decision));
+            }
+            observer.record(&r)?;
+        }
+        Ok(())
+    };
+
+    for e in &buffer {
+        handle(e, observer, &mut engine, &mut audit)?;
+    }
+    drop(buffer);
+    for e in reader.by_ref() {
+        handle(&e, observer, &mut engine, &mut audit)?;
+    }
+    if let Some(r) = engine.finish() {
+        if let Some(a) = audit.as_mut() {
+            a.replayed(Replayed::from_decision(r.log_time, &r.decision));
+        }
+        if started {
+            observer.record(&r)?;
+        }
+    }
+    let read = reader.report();
+    let integrity = Integrity::of_report(&read);
+    let tally = *engine.counts();
+    if tally.decisions == 0 {
+        let mut why = match (plan.mode, omega) {
+            (Mode::Commanded, _) => format!(
+                "no window closed: the log has no action chunks to replay in commanded mode ({} poses)",
+                tally.poses
+            ),
+            (Mode::Observed, Some(w)) => format!(
+                "no window closed: {} poses are fewer than one window of ω = {w} steps after a start pose",
+                tally.poses
+            ),
+            (Mode::Observed, None) => format!(
+                "no window closed: {} chunks and {} poses make no complete window (a pose after each action)",
+                tally.chunks, tally.poses
+            ),
+        };
+        if let Integrity::Damaged(d) = &integrity {
+            why.push_str("; ");
+            why.push_str(d);
+        }
+        bail!(why);
+    }
+    let audit = match audit {
+        Some(a) if audited => Some(a.finish(integrity.is_damaged())),
+        _ => None,
+    };
+    Ok(FileReport {
+        mode: plan.mode,
+        poses_only: omega,
+        topics: Topics {
+            // Channels seen after the start are known now.
+            ..Topics::from_report(&read)
+        },
+        tally,
+        initial,
+        audit,
+        integrity,
+        read,
+        first_time,
+    })
+}
+
+/// Replays a file with no observer (for tests and benchmarks).
+pub fn replay_path(path: &Path, setup: &Setup) -> Result<FileReport> {
+    replay(&Source::Path(path.to_path_buf()), setup, &mut Ignore)
+}
