@@ -1,0 +1,242 @@
+"""Type stubs of adp's Rust extension (checked against it by ``mypy.stubtest``)."""
+
+import os
+from typing import Any, Literal, Optional, Sequence, Union, final
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "Decision",
+    "Gate",
+    "Query",
+    "flops",
+    "flops_model",
+    "keep_count",
+    "score",
+    "score_hidden",
+    "select",
+    "select_batch",
+    "view_quotas",
+    "__version__",
+]
+
+__version__: str
+
+_ArrayLike = Any  # numpy arrays, CPU (or other) torch tensors, nested lists
+_State = Literal["full", "pruned"]
+_Rounding = Literal["official", "paper"]
+_Order = Literal["position", "score"]
+_Scoring = Literal["naive", "factorised", "cached", "free"]
+_Split = Union[str, Sequence[float], None]
+_Views = Union[int, Sequence[int], None]
+_F32 = npt.NDArray[np.float32]
+_I64 = npt.NDArray[np.int64]
+
+@final
+class Decision:
+    """One gate decision: the state of window ``window``, decided when window
+    ``closed_window = window - 1`` closed (SPEC §4)."""
+
+    def __new__(
+        cls,
+        window: int,
+        state: str,
+        reason: str,
+        delta: Optional[float] = None,
+        thresholds: Optional[dict[str, Optional[float]]] = None,
+        raw: Optional[str] = None,
+        streak: int = 0,
+    ) -> "Decision": ...
+    @property
+    def window(self) -> int: ...
+    @property
+    def closed_window(self) -> int: ...
+    @property
+    def state(self) -> _State: ...
+    @property
+    def pruned(self) -> bool: ...
+    @property
+    def reason(self) -> str: ...
+    @property
+    def delta(self) -> Optional[float]: ...
+    @property
+    def thresholds(self) -> dict[str, Optional[float]]: ...
+    @property
+    def mean(self) -> Optional[float]: ...
+    @property
+    def ema(self) -> Optional[float]: ...
+    @property
+    def max(self) -> Optional[float]: ...
+    @property
+    def min(self) -> Optional[float]: ...
+    @property
+    def upper(self) -> Optional[float]: ...
+    @property
+    def lower(self) -> Optional[float]: ...
+    @property
+    def raw(self) -> Optional[_State]: ...
+    @property
+    def streak(self) -> int: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    def __eq__(self, value: object, /) -> bool: ...
+    def __ne__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
+
+@final
+class Gate:
+    """The ADP gate of one episode (SPEC §1-4)."""
+
+    def __new__(
+        cls,
+        preset: str = "official",
+        *,
+        history_limit: Optional[int] = None,
+        **overrides: Any,
+    ) -> "Gate": ...
+    @staticmethod
+    def from_config(
+        config: Union[str, os.PathLike[str], dict[str, Any]],
+        *,
+        history_limit: Optional[int] = None,
+    ) -> "Gate": ...
+    @staticmethod
+    def keys() -> list[str]: ...
+    @staticmethod
+    def presets() -> list[str]: ...
+    @property
+    def state(self) -> _State: ...
+    @property
+    def pruned(self) -> bool: ...
+    @property
+    def window(self) -> int: ...
+    @property
+    def streak(self) -> int: ...
+    @property
+    def deltas_seen(self) -> int: ...
+    @property
+    def open_poses(self) -> int: ...
+    @property
+    def config(self) -> dict[str, Any]: ...
+    @property
+    def selector(self) -> dict[str, Any]: ...
+    @property
+    def notes(self) -> dict[str, str]: ...
+    @property
+    def history(self) -> list[Decision]: ...
+    @property
+    def history_limit(self) -> int: ...
+    def set_history_limit(self, limit: int) -> None: ...
+    def history_array(self) -> np.ndarray: ...
+    def step(
+        self,
+        actions: _ArrayLike,
+        *,
+        start_position: Optional[Sequence[float]] = None,
+        start_orientation: Optional[Sequence[float]] = None,
+    ) -> Decision: ...
+    def observe(
+        self, position: Sequence[float], orientation: Optional[Sequence[float]] = None
+    ) -> None: ...
+    def close_window(self) -> Decision: ...
+    def decide(self, delta: Optional[float]) -> Decision: ...
+    def reset(self) -> None: ...
+    def __copy__(self) -> "Gate": ...
+    def __deepcopy__(self, memo: Any) -> "Gate": ...
+    def __getstate__(self) -> bytes: ...
+    def __setstate__(self, state: bytes) -> None: ...
+    def __getnewargs__(self) -> tuple[()]: ...
+
+@final
+class Query:
+    """A text query, ready to score vision states (SPEC §5, factorised)."""
+
+    @staticmethod
+    def build(
+        text: _ArrayLike,
+        w_q: _ArrayLike,
+        w_k: _ArrayLike,
+        heads: int,
+        kv_heads: Optional[int] = None,
+        b_q: Optional[_ArrayLike] = None,
+        b_k: Optional[_ArrayLike] = None,
+        norm_weight: Optional[_ArrayLike] = None,
+        eps: float = 1e-6,
+    ) -> "Query": ...
+    def score(self, vision: _ArrayLike) -> _F32: ...
+    @property
+    def hidden(self) -> int: ...
+    @property
+    def heads(self) -> int: ...
+    @property
+    def kv_heads(self) -> int: ...
+    @property
+    def head_dim(self) -> int: ...
+    @property
+    def text_len(self) -> int: ...
+    @property
+    def weight(self) -> _F32: ...
+    @property
+    def scale(self) -> float: ...
+    @property
+    def offset(self) -> float: ...
+    @property
+    def eps(self) -> Optional[float]: ...
+
+def score(q: _ArrayLike, k: _ArrayLike, heads: int, kv_heads: Optional[int] = None) -> _F32:
+    """Scores vision tokens from projections (SPEC §5)."""
+
+def score_hidden(
+    text: _ArrayLike,
+    vision: _ArrayLike,
+    w_q: _ArrayLike,
+    w_k: _ArrayLike,
+    heads: int,
+    kv_heads: Optional[int] = None,
+    b_q: Optional[_ArrayLike] = None,
+    b_k: Optional[_ArrayLike] = None,
+    norm_weight: Optional[_ArrayLike] = None,
+    eps: float = 1e-6,
+) -> _F32:
+    """Scores vision tokens from hidden states and one layer's weights (SPEC §5)."""
+
+def select(
+    scores: _ArrayLike,
+    ratio: float,
+    views: _Views = None,
+    split: _Split = None,
+    rounding: _Rounding = "official",
+    order: _Order = "position",
+) -> _I64:
+    """Selects the vision tokens to keep (SPEC §6)."""
+
+def select_batch(
+    scores: _ArrayLike,
+    ratio: float,
+    views: _Views = None,
+    split: _Split = None,
+    rounding: _Rounding = "official",
+    order: _Order = "position",
+    batch_mean: bool = False,
+) -> _I64:
+    """Selects per sample of a batch ``(B, L_vis)`` (SPEC §6)."""
+
+def keep_count(ratio: float, length: int, rounding: _Rounding = "official") -> int:
+    """The total number of tokens to keep (SPEC §6)."""
+
+def view_quotas(
+    k: int, views: Sequence[int], split: _Split = None, rounding: _Rounding = "official"
+) -> list[int]:
+    """The per-view quotas (SPEC §6)."""
+
+def flops(
+    ratio: float,
+    pruned_share: float,
+    model: Union[str, dict[str, Any], None] = None,
+    rounding: _Rounding = "official",
+    scoring: _Scoring = "naive",
+) -> dict[str, Any]:
+    """The cost model (SPEC §7)."""
+
+def flops_model(name: str = "openvla-oft-7b") -> dict[str, Any]:
+    """A cost-model preset's model description."""

@@ -1,0 +1,61 @@
+"""The exception hierarchy (adp._errors, bridged from Rust in crates/adp-py/src/errors.rs)."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+import adp
+
+CLASSES = {
+    adp.ShapeError: ValueError,
+    adp.InvalidValueError: ValueError,
+    adp.ConfigError: ValueError,
+    adp.InputTypeError: TypeError,
+    adp.LogError: OSError,
+}
+
+
+def test_hierarchy() -> None:
+    assert issubclass(adp.AdpError, Exception)
+    for cls, builtin in CLASSES.items():
+        assert issubclass(cls, adp.AdpError)
+        assert issubclass(cls, builtin)
+        assert cls.__module__ == "adp"
+        assert getattr(adp, cls.__name__) is cls
+
+
+def test_each_class_is_raised_by_the_core() -> None:
+    with pytest.raises(adp.ShapeError) as shape:
+        adp.Gate("paper").step(np.zeros((8, 3)))
+    assert str(shape.value) == "actions: expected an array of shape (ω, 7) with ω ≥ 1, got shape (8, 3)"
+    with pytest.raises(adp.InvalidValueError) as value:
+        adp.select(np.zeros(4, np.float32), 0.0)
+    assert str(value.value) == "ratio: must lie in (0, 1], got 0"
+    with pytest.raises(adp.ConfigError) as config:
+        adp.Gate(rule="median")
+    assert str(config.value).startswith("config: rule = \"median\": unknown variant `median`")
+    with pytest.raises(adp.InputTypeError) as kind:
+        adp.select("0.1 0.2", 0.5)
+    assert str(kind.value) == "scores: expected a numeric array, got str"
+
+
+def test_errors_are_caught_as_builtins() -> None:
+    with pytest.raises(ValueError, match="actions"):
+        adp.Gate("paper").step([[0.0] * 6])
+    with pytest.raises(TypeError, match="scores"):
+        adp.select([object()], 0.5)
+
+
+def test_errors_pickle() -> None:
+    err = adp.ShapeError("q: expected (3, 4), got (3,)")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is adp.ShapeError
+    assert str(back) == str(err)
+
+
+def test_ragged_lists_are_input_type_errors() -> None:
+    with pytest.raises(adp.InputTypeError, match="scores: expected a numeric array"):
+        adp.select([[1.0, 2.0], [3.0]], 0.5)
