@@ -310,7 +310,7 @@ fn steps(
 /// The figure as SVG text.
 pub fn render(data: &PlotData) -> String {
     const W: f64 = 960.0;
-    const H: f64 = 600.0;
+    const H: f64 = 620.0;
     let n = data.windows_run().max(1);
     let x_max = n as f64;
     let mm = 1000.0;
@@ -439,30 +439,37 @@ pub fn render(data: &PlotData) -> String {
             "min of previous δ",
         );
     }
-    legend(
-        &mut s,
-        format!(
-            "<path d=\"M3,-5 L13,-5 L8,4 Z\" fill=\"{}\"/>",
-            colour::RESET
-        ),
-        "streak reset",
-    );
-    legend(
-        &mut s,
-        format!(
-            "<rect x=\"4\" y=\"-4\" width=\"8\" height=\"8\" transform=\"rotate(45 8 0)\" fill=\"{}\"/>",
-            colour::COLD
-        ),
-        "cold start",
-    );
-    legend(
-        &mut s,
-        format!(
-            "<path d=\"M3,-5 L13,5 M13,-5 L3,5\" stroke=\"{}\" stroke-width=\"2.2\"/>",
-            colour::INVALID
-        ),
-        "invalid input",
-    );
+    let has = |r: Reason| data.windows.iter().any(|w| w.reason == r);
+    if has(Reason::StreakReset) {
+        legend(
+            &mut s,
+            format!(
+                "<path d=\"M3,-5 L13,-5 L8,4 Z\" fill=\"{}\"/>",
+                colour::RESET
+            ),
+            "streak reset",
+        );
+    }
+    if has(Reason::ColdStart) {
+        legend(
+            &mut s,
+            format!(
+                "<rect x=\"4\" y=\"-4\" width=\"8\" height=\"8\" transform=\"rotate(45 8 0)\" fill=\"{}\"/>",
+                colour::COLD
+            ),
+            "cold start",
+        );
+    }
+    if has(Reason::InvalidInput) {
+        legend(
+            &mut s,
+            format!(
+                "<path d=\"M3,-5 L13,5 M13,-5 L3,5\" stroke=\"{}\" stroke-width=\"2.2\"/>",
+                colour::INVALID
+            ),
+            "invalid input",
+        );
+    }
 
     // Bands: the state each window ran with, behind both panels.
     for (i, st) in states.iter().enumerate() {
@@ -706,6 +713,14 @@ pub fn render(data: &PlotData) -> String {
             &format!("stroke=\"{}\" stroke-width=\"1.3\"", colour::SPEED),
         ));
     }
+    let _ = writeln!(
+        s,
+        "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" fill=\"#566573\">Bands: the vision state each \
+         window ran with. The δ of window i, against the thresholds drawn over it, decides the state of \
+         window i + 1.</text>",
+        top.left,
+        H - 14.0
+    );
     s.push_str("</svg>\n");
     s
 }
