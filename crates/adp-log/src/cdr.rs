@@ -83,21 +83,20 @@ enum Op {
     },
     /// A string: aligned `uint32` length, then that many bytes.
     Str,
-    /// An array of primitives.
+    /// An array of primitives; each target takes every element (`None`) or one.
     PrimSeq {
         prim: Primitive,
         count: Count,
-        out: Option<u16>,
-        pick: Option<usize>,
+        targets: Vec<(Option<usize>, u16)>,
     },
     /// An array of strings.
     StrSeq { count: Count },
-    /// An array of messages: `body` for each element, or for element `pick.0` only with
-    /// `pick.1` for the others.
+    /// An array of messages: `body` for each element, except the elements listed in
+    /// `picks`, which have their own.
     StructSeq {
         count: Count,
         body: Vec<Op>,
-        pick: Option<(usize, Vec<Op>)>,
+        picks: Vec<(usize, Vec<Op>)>,
     },
     /// A field this decoder cannot walk (e.g. `wstring`); an error if reached.
     Unsupported(String),
@@ -107,8 +106,11 @@ impl Op {
     fn has_reads(&self) -> bool {
         match self {
             Op::Fixed { reads, .. } => !reads.is_empty(),
-            Op::PrimSeq { out, .. } => out.is_some(),
-            Op::StructSeq { body, .. } => body.iter().any(Op::has_reads),
+            Op::PrimSeq { targets, .. } => !targets.is_empty(),
+            Op::StructSeq { body, picks, .. } => {
+                body.iter().any(Op::has_reads)
+                    || picks.iter().any(|(_, b)| b.iter().any(Op::has_reads))
+            }
             Op::Str | Op::StrSeq { .. } | Op::Unsupported(_) => false,
         }
     }
@@ -116,9 +118,9 @@ impl Op {
     fn unsupported(&self) -> Option<&str> {
         match self {
             Op::Unsupported(m) => Some(m),
-            Op::StructSeq { body, pick, .. } => body
+            Op::StructSeq { body, picks, .. } => body
                 .iter()
-                .chain(pick.iter().flat_map(|(_, skip)| skip.iter()))
+                .chain(picks.iter().flat_map(|(_, b)| b.iter()))
                 .find_map(Op::unsupported),
             _ => None,
         }
@@ -126,16 +128,21 @@ impl Op {
 }
 
 /// The requested paths as a tree.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 struct Want {
     all: Option<u16>,
     children: Vec<(String, Option<Index>, Want)>,
 }
 
+/// What is wanted of a message.
 #[derive(Clone, Copy)]
 enum WantRef<'a> {
     Nothing,
+    /// Every number below, into this output, asked for by a path ending here.
     All(u16),
+    /// Every number below, because an enclosing message was asked for whole: text below
+    /// is skipped rather than refused.
+    Inherited(u16),
     Node(&'a Want),
 }
 
@@ -146,9 +153,56 @@ impl<'a> WantRef<'a> {
             None => WantRef::Node(node),
         }
     }
+}
 
-    fn wanted(self) -> bool {
-        !matches!(self, WantRef::Nothing)
+/// Merges the wants several paths have of one field.
+fn merge(path: &str, wants: &[&Want]) -> Result<Option<Want>> {
+    match wants {
+        [] => Ok(None),
+        [one] => Ok(Some((*one).clone())),
+        many => {
+            let mut out = Want::default();
+            for w in many {
+                if w.all.is_some() {
+                    if out.all.is_some() {
+                        return Err(path_error(path, "overlaps another requested path"));
+                    }
+                    out.all = w.all;
+                }
+                out.children.extend(w.children.iter().cloned());
+            }
+            if out.all.is_some() && !out.children.is_empty() {
+                return Err(path_error(path, "overlaps another requested path"));
+            }
+            Ok(Some(out))
+        }
+    }
+}
+
+/// What paths want of one field.
+struct FieldWant<'a> {
+    /// Every number below goes here (the enclosing message was asked for whole).
+    inherited: Option<u16>,
+    /// Wants without an index or with `[*]`.
+    every: Vec<&'a Want>,
+    /// Wants of single elements.
+    picks: Vec<(usize, &'a Want)>,
+    /// Whether any path gave this field an index.
+    indexed: bool,
+}
+
+impl FieldWant<'_> {
+    fn nothing() -> Self {
+        FieldWant {
+            inherited: None,
+            every: Vec::new(),
+            picks: Vec::new(),
+            indexed: false,
+        }
+    }
+
+    fn explicit(&self) -> bool {
+        !self.every.is_empty() || !self.picks.is_empty()
     }
 }
 
@@ -162,6 +216,15 @@ fn path_error(path: &str, message: impl Into<String>) -> Error {
     Error::FieldPath {
         path: path.into(),
         message: message.into(),
+    }
+}
+
+/// The output a leaf want names, or an error when the path goes on below a number.
+fn leaf(w: &Want, path: &str) -> Result<u16> {
+    match (w.all, w.children.first()) {
+        (Some(o), None) => Ok(o),
+        (_, Some((name, _, _))) => Err(path_error(path, format!("a number has no field {name:?}"))),
+        (None, None) => Err(path_error(path, "empty request")),
     }
 }
 
@@ -185,8 +248,8 @@ impl<'d> Builder<'d> {
         self.ops.push(op);
     }
 
-    /// `n` consecutive primitives; element `pick` (or every element) goes to `out`.
-    fn fixed(&mut self, prim: Primitive, n: usize, out: Option<u16>, pick: Option<usize>) {
+    /// `n` consecutive primitives; each target takes every element or one.
+    fn fixed(&mut self, prim: Primitive, n: usize, targets: &[(Option<usize>, u16)]) {
         if n == 0 {
             return;
         }
@@ -198,8 +261,8 @@ impl<'d> Builder<'d> {
         }
         if let Some((_, size, reads)) = &mut self.block {
             let start = size.div_ceil(a) * a;
-            if let Some(out) = out {
-                for i in 0..n {
+            for i in 0..n {
+                for &(pick, out) in targets {
                     if pick.is_none_or(|k| k == i) {
                         reads.push(Leaf {
                             offset: start + i * a,
@@ -247,63 +310,45 @@ impl<'d> Builder<'d> {
             }
         }
         for field in &ty.fields {
-            let (index, child) = match want {
-                WantRef::Nothing => (None, WantRef::Nothing),
-                WantRef::All(o) => (None, WantRef::All(o)),
-                WantRef::Node(node) => {
-                    let mut matching = node.children.iter().filter(|(n, _, _)| *n == field.name);
-                    match (matching.next(), matching.next()) {
-                        (None, _) => (None, WantRef::Nothing),
-                        (Some((_, index, w)), None) => (*index, WantRef::of(w)),
-                        (Some(_), Some(_)) => {
-                            return Err(path_error(
-                                path,
-                                format!("field {:?} is requested twice", field.name),
-                            ));
-                        }
-                    }
-                }
-            };
             let sub = if path.is_empty() {
                 field.name.clone()
             } else {
                 format!("{path}.{}", field.name)
             };
-            self.field(field, index, child, &sub, depth)?;
+            let mut fw = FieldWant::nothing();
+            match want {
+                WantRef::Nothing => {}
+                WantRef::All(o) | WantRef::Inherited(o) => fw.inherited = Some(o),
+                WantRef::Node(node) => {
+                    for (name, index, w) in &node.children {
+                        if *name != field.name {
+                            continue;
+                        }
+                        fw.indexed |= index.is_some();
+                        match index {
+                            Some(Index::At(k)) => fw.picks.push((*k, w)),
+                            None | Some(Index::All) => fw.every.push(w),
+                        }
+                    }
+                }
+            }
+            self.field(field, &fw, &sub, depth)?;
         }
         Ok(())
-    }
-
-    fn leaf_out(want: WantRef<'_>, path: &str, what: &str) -> Result<Option<u16>> {
-        match want {
-            WantRef::Nothing => Ok(None),
-            WantRef::All(o) => Ok(Some(o)),
-            WantRef::Node(node) => match node.children.first() {
-                Some((name, _, _)) => {
-                    Err(path_error(path, format!("{what} has no field {name:?}")))
-                }
-                None => Ok(None),
-            },
-        }
     }
 
     fn field(
         &mut self,
         field: &'d FieldDef,
-        index: Option<Index>,
-        want: WantRef<'_>,
+        want: &FieldWant<'_>,
         path: &str,
         depth: usize,
     ) -> Result<()> {
-        if index.is_some() && field.array == ArrayKind::Single {
+        if want.indexed && field.array == ArrayKind::Single {
             return Err(path_error(path, "this field is not an array"));
         }
-        let pick = match index {
-            Some(Index::At(k)) => Some(k),
-            _ => None,
-        };
-        if let (Some(k), ArrayKind::Fixed(n)) = (pick, field.array) {
-            if k >= n && want.wanted() {
+        if let ArrayKind::Fixed(n) = field.array {
+            if let Some((k, _)) = want.picks.iter().find(|(k, _)| *k >= n) {
                 return Err(path_error(
                     path,
                     format!("index {k} is out of range for an array of {n}"),
@@ -317,26 +362,32 @@ impl<'d> Builder<'d> {
         };
         match &field.base {
             BaseType::Primitive(p) => {
-                let out = Self::leaf_out(want, path, "a number")?;
-                let pick = if out.is_some() { pick } else { None };
+                let mut targets = Vec::new();
+                if let Some(o) = want.inherited {
+                    targets.push((None, o));
+                }
+                for w in &want.every {
+                    targets.push((None, leaf(w, path)?));
+                }
+                for (k, w) in &want.picks {
+                    targets.push((Some(*k), leaf(w, path)?));
+                }
                 match count {
-                    Count::Fixed(n) if n <= MAX_FIXED_LEAVES || out.is_none() => {
-                        self.fixed(*p, n, out, pick)
+                    Count::Fixed(n) if n <= MAX_FIXED_LEAVES || targets.is_empty() => {
+                        self.fixed(*p, n, &targets)
                     }
                     _ => self.push(Op::PrimSeq {
                         prim: *p,
                         count,
-                        out,
-                        pick,
+                        targets,
                     }),
                 }
             }
             BaseType::String { .. } | BaseType::WString { .. } => {
-                if want.wanted() {
+                if want.explicit() {
                     return Err(path_error(path, "this field is text, not a number"));
                 }
-                let wide = matches!(field.base, BaseType::WString { .. });
-                if wide {
+                if matches!(field.base, BaseType::WString { .. }) {
                     self.push(Op::Unsupported(format!(
                         "field {path} is a wstring, which this decoder does not read"
                     )));
@@ -352,21 +403,36 @@ impl<'d> Builder<'d> {
                     .types
                     .get(*t)
                     .ok_or_else(|| path_error(path, "dangling type reference"))?;
+                let every = merge(path, &want.every)?;
+                let default = match (want.inherited, &every) {
+                    (Some(o), _) => WantRef::Inherited(o),
+                    (None, Some(w)) => WantRef::of(w),
+                    (None, None) => WantRef::Nothing,
+                };
                 if field.array == ArrayKind::Single {
-                    return self.message(ty, want, path, depth + 1);
+                    return self.message(ty, default, path, depth + 1);
                 }
                 let mut body = Builder::new(self.def);
-                body.message(ty, want, path, depth + 1)?;
+                body.message(ty, default, path, depth + 1)?;
                 let body = body.finish();
-                let pick = match pick {
-                    Some(k) if want.wanted() => {
-                        let mut skip = Builder::new(self.def);
-                        skip.message(ty, WantRef::Nothing, path, depth + 1)?;
-                        Some((k, skip.finish()))
-                    }
-                    _ => None,
-                };
-                self.push(Op::StructSeq { count, body, pick });
+                let mut picks: Vec<(usize, Vec<Op>)> = Vec::new();
+                let mut ks: Vec<usize> = want.picks.iter().map(|(k, _)| *k).collect();
+                ks.sort_unstable();
+                ks.dedup();
+                for k in ks {
+                    let mut wants: Vec<&Want> = want.every.clone();
+                    wants.extend(want.picks.iter().filter(|(j, _)| *j == k).map(|(_, w)| *w));
+                    let merged = merge(path, &wants)?;
+                    let w = match (want.inherited, &merged) {
+                        (Some(o), _) => WantRef::Inherited(o),
+                        (None, Some(w)) => WantRef::of(w),
+                        (None, None) => WantRef::Nothing,
+                    };
+                    let mut b = Builder::new(self.def);
+                    b.message(ty, w, path, depth + 1)?;
+                    picks.push((k, b.finish()));
+                }
+                self.push(Op::StructSeq { count, body, picks });
             }
         }
         Ok(())
@@ -612,12 +678,11 @@ fn exec<E: Endian>(
             Op::PrimSeq {
                 prim,
                 count: c,
-                out: o,
-                pick,
+                targets,
             } => {
                 let n = count::<E>(b, pos, *c)?;
                 if n == 0 {
-                    if let (Some(k), Some(_)) = (pick, o) {
+                    if let Some((Some(k), _)) = targets.iter().find(|(k, _)| k.is_some()) {
                         return Err(DecodeError::new(format!(
                             "index {k} is out of range for an empty array"
                         )));
@@ -629,10 +694,13 @@ fn exec<E: Endian>(
                     .checked_mul(size)
                     .ok_or_else(|| truncated("an array", *pos))?;
                 let s = take(b, pos, size, bytes, "an array")?;
-                if let Some(dst) = o.and_then(|o| out.get_mut(usize::from(o))) {
+                for &(pick, o) in targets {
+                    let Some(dst) = out.get_mut(usize::from(o)) else {
+                        continue;
+                    };
                     match pick {
                         None => push_all::<E>(*prim, s, dst),
-                        Some(k) if *k < n => {
+                        Some(k) if k < n => {
                             dst.push(read::<E>(*prim, s.get(k * size..).unwrap_or(&[])))
                         }
                         Some(k) => {
@@ -656,32 +724,26 @@ fn exec<E: Endian>(
             Op::StructSeq {
                 count: c,
                 body,
-                pick,
+                picks,
             } => {
                 let n = count::<E>(b, pos, *c)?;
-                if body.is_empty() && pick.is_none() {
+                if let Some((k, _)) = picks.iter().find(|(k, _)| *k >= n) {
+                    return Err(DecodeError::new(format!(
+                        "index {k} is out of range for an array of {n}"
+                    )));
+                }
+                if body.is_empty() && picks.is_empty() {
                     continue; // elements without bytes on the wire
                 }
                 if n > b.len().saturating_sub(*pos) {
                     return Err(truncated("an array of messages", *pos));
                 }
-                match pick {
-                    None => {
-                        for _ in 0..n {
-                            exec::<E>(body, b, pos, out)?;
-                        }
-                    }
-                    Some((k, skip)) => {
-                        if *k >= n {
-                            return Err(DecodeError::new(format!(
-                                "index {k} is out of range for an array of {n}"
-                            )));
-                        }
-                        for i in 0..n {
-                            let ops = if i == *k { body } else { skip };
-                            exec::<E>(ops, b, pos, out)?;
-                        }
-                    }
+                for i in 0..n {
+                    let ops = picks
+                        .iter()
+                        .find(|(k, _)| *k == i)
+                        .map_or(body.as_slice(), |(_, ops)| ops.as_slice());
+                    exec::<E>(ops, b, pos, out)?;
                 }
             }
             Op::Unsupported(m) => return Err(DecodeError::new(m.clone())),

@@ -414,7 +414,15 @@ fn pose_requests(
         let req = vec![path.join("x")?, path.join("y")?, path.join("z")?];
         return Ok(Some((req, CdrMap::Pose { orientation: false })));
     }
-    for inner in ["pose", "transform"] {
+    // Look inside: `pose` and `transform` first, then every other single message field.
+    let preferred = ["pose", "transform"];
+    let names = preferred.iter().copied().chain(
+        ty.fields
+            .iter()
+            .map(|f| f.name.as_str())
+            .filter(|n| !preferred.contains(n)),
+    );
+    for inner in names {
         if let Some(t) = message_field(def, ty, inner) {
             if let Some(found) = pose_requests(def, t, &path.join(inner)?, depth + 1)? {
                 return Ok(Some(found));

@@ -293,6 +293,9 @@ impl<R: Read> Walker<R> {
                             if self.head.len() < 64 {
                                 let take = n.min(64 - self.head.len());
                                 self.head.extend_from_slice(&buf[..take]);
+                                if self.offset == 0 && self.head.starts_with(mcap::MAGIC) {
+                                    self.offset = 8; // the start magic is intact
+                                }
                             }
                             self.outer.notify_read(n);
                             self.fed += n as u64;
@@ -305,9 +308,6 @@ impl<R: Read> Walker<R> {
                     }
                 }
                 LinearReadEvent::Record { opcode, data } => {
-                    if self.records == 0 {
-                        self.offset = 8; // the start magic
-                    }
                     self.records += 1;
                     let at = self.offset;
                     self.offset += 9 + data.len() as u64;

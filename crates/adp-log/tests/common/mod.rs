@@ -1,0 +1,460 @@
+//! Shared test helpers: a small CDR encoder, in-memory MCAP builders, the ROS 2 message
+//! definitions as ROS 2's MCAP writers store them, and a shared in-memory stream.
+#![allow(dead_code, clippy::unwrap_used)]
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::io::{Cursor, Seek, SeekFrom, Write};
+use std::rc::Rc;
+
+use adp_log::{Event, EventReader, ReadOptions, ReadReport};
+
+/// A CDR encoder with the alignment rules of ROS 2 (XCDR1).
+pub struct Cdr {
+    buf: Vec<u8>,
+    be: bool,
+}
+
+impl Cdr {
+    pub fn new(big_endian: bool) -> Self {
+        Cdr {
+            buf: vec![0, if big_endian { 0 } else { 1 }, 0, 0],
+            be: big_endian,
+        }
+    }
+
+    pub fn align(&mut self, n: usize) {
+        while (self.buf.len() - 4) % n != 0 {
+            self.buf.push(0);
+        }
+    }
+
+    fn put<const N: usize>(&mut self, le: [u8; N], be: [u8; N]) {
+        self.align(N);
+        self.buf.extend_from_slice(if self.be { &be } else { &le });
+    }
+
+    pub fn u8(&mut self, v: u8) -> &mut Self {
+        self.buf.push(v);
+        self
+    }
+    pub fn i8(&mut self, v: i8) -> &mut Self {
+        self.buf.push(v as u8);
+        self
+    }
+    pub fn u16(&mut self, v: u16) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn i16(&mut self, v: i16) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn u32(&mut self, v: u32) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn i32(&mut self, v: i32) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn u64(&mut self, v: u64) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn i64(&mut self, v: i64) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn f32(&mut self, v: f32) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn f64(&mut self, v: f64) -> &mut Self {
+        self.put(v.to_le_bytes(), v.to_be_bytes());
+        self
+    }
+    pub fn string(&mut self, s: &str) -> &mut Self {
+        self.u32(s.len() as u32 + 1);
+        self.buf.extend_from_slice(s.as_bytes());
+        self.buf.push(0);
+        self
+    }
+    pub fn f64_seq(&mut self, v: &[f64]) -> &mut Self {
+        self.u32(v.len() as u32);
+        for &x in v {
+            self.f64(x);
+        }
+        self
+    }
+    pub fn f32_seq(&mut self, v: &[f32]) -> &mut Self {
+        self.u32(v.len() as u32);
+        for &x in v {
+            self.f32(x);
+        }
+        self
+    }
+    pub fn bytes(&self) -> Vec<u8> {
+        self.buf.clone()
+    }
+}
+
+/// A `MultiArrayLayout` followed by the data, as `std_msgs/msg/Float64MultiArray`.
+pub fn float64_multiarray(
+    be: bool,
+    dims: &[(&str, u32, u32)],
+    data_offset: u32,
+    data: &[f64],
+) -> Vec<u8> {
+    let mut c = Cdr::new(be);
+    c.u32(dims.len() as u32);
+    for (label, size, stride) in dims {
+        c.string(label).u32(*size).u32(*stride);
+    }
+    c.u32(data_offset);
+    c.f64_seq(data);
+    c.bytes()
+}
+
+/// The same as `std_msgs/msg/Float32MultiArray`.
+pub fn float32_multiarray(
+    be: bool,
+    dims: &[(&str, u32, u32)],
+    data_offset: u32,
+    data: &[f32],
+) -> Vec<u8> {
+    let mut c = Cdr::new(be);
+    c.u32(dims.len() as u32);
+    for (label, size, stride) in dims {
+        c.string(label).u32(*size).u32(*stride);
+    }
+    c.u32(data_offset);
+    c.f32_seq(data);
+    c.bytes()
+}
+
+/// `geometry_msgs/msg/PoseStamped`.
+pub fn pose_stamped(
+    be: bool,
+    sec: i32,
+    nanosec: u32,
+    frame_id: &str,
+    p: [f64; 3],
+    q: [f64; 4],
+) -> Vec<u8> {
+    let mut c = Cdr::new(be);
+    c.i32(sec).u32(nanosec).string(frame_id);
+    for v in p.into_iter().chain(q) {
+        c.f64(v);
+    }
+    c.bytes()
+}
+
+/// `geometry_msgs/msg/Pose`.
+pub fn pose(be: bool, p: [f64; 3], q: [f64; 4]) -> Vec<u8> {
+    let mut c = Cdr::new(be);
+    for v in p.into_iter().chain(q) {
+        c.f64(v);
+    }
+    c.bytes()
+}
+
+const SEP: &str =
+    "================================================================================";
+
+/// `std_msgs/msg/MultiArrayLayout` and `MultiArrayDimension`, as dependencies.
+fn multiarray_deps() -> String {
+    format!(
+        "{SEP}
+MSG: std_msgs/MultiArrayLayout
+# This was originally provided as an example message.
+# It is deprecated as of Foxy
+# It is recommended to create your own semantically meaningful message.
+# However if you would like to continue using this please use the equivalent in example_msgs.
+
+# The multiarray declares a generic multi-dimensional array of a
+# particular data type.  Dimensions are ordered from outer most
+# to inner most.
+#
+# Accessors should ALWAYS be written in terms of dimension stride
+# and specified outer-most dimension first.
+#
+# multiarray(i,j,k) = data[data_offset + dim_stride[1]*i + dim_stride[2]*j + k]
+#
+# A standard, 3-channel 640x480 image with interleaved color channels
+# would be specified as:
+#
+# dim[0].label  = \"height\"
+# dim[0].size   = 480
+# dim[0].stride = 3*640*480 = 921600  (note dim[0] stride is just size of image)
+# dim[1].label  = \"width\"
+# dim[1].size   = 640
+# dim[1].stride = 3*640 = 1920
+# dim[2].label  = \"channel\"
+# dim[2].size   = 3
+# dim[2].stride = 3
+#
+# The stride of a dimension is the number of elements needed to skip over
+# to get to the next element in that dimension.
+
+MultiArrayDimension[] dim # Array describing the dimensions
+uint32 data_offset        # padding elements at front of data
+
+{SEP}
+MSG: std_msgs/MultiArrayDimension
+# This was originally provided as an example message.
+# It is deprecated as of Foxy
+# It is recommended to create your own semantically meaningful message.
+# However if you would like to continue using this please use the equivalent in example_msgs.
+
+string label   # label of given dimension
+uint32 size    # size of given dimension (in type units)
+uint32 stride  # stride of given dimension
+"
+    )
+}
+
+/// The complete `ros2msg` text of `std_msgs/msg/Float32MultiArray` (or `Float64`).
+pub fn multiarray_definition(element: &str) -> String {
+    format!(
+        "# This was originally provided as an example message.
+# It is deprecated as of Foxy
+# It is recommended to create your own semantically meaningful message.
+# However if you would like to continue using this please use the equivalent in example_msgs.
+
+# Please look at the MultiArrayLayout message definition for
+# documentation on all multiarrays.
+
+MultiArrayLayout  layout        # specification of data layout
+{element}[]         data          # array of data
+
+{}",
+        multiarray_deps()
+    )
+}
+
+fn pose_deps() -> String {
+    format!(
+        "{SEP}
+MSG: geometry_msgs/Point
+# This contains the position of a point in free space
+float64 x
+float64 y
+float64 z
+
+{SEP}
+MSG: geometry_msgs/Quaternion
+# This represents an orientation in free space in quaternion form.
+
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
+"
+    )
+}
+
+/// The complete `ros2msg` text of `geometry_msgs/msg/Pose`.
+pub fn pose_definition() -> String {
+    format!(
+        "# A representation of pose in free space, composed of position and orientation.
+
+Point position
+Quaternion orientation
+
+{}",
+        pose_deps()
+    )
+}
+
+/// The complete `ros2msg` text of `geometry_msgs/msg/PoseStamped`, with `std_msgs/Header`
+/// and `builtin_interfaces/Time`.
+pub fn pose_stamped_definition() -> String {
+    format!(
+        "# A Pose with reference coordinate frame and timestamp
+
+std_msgs/Header header
+Pose pose
+
+{SEP}
+MSG: geometry_msgs/Pose
+# A representation of pose in free space, composed of position and orientation.
+
+Point position
+Quaternion orientation
+
+{}{SEP}
+MSG: std_msgs/Header
+# Standard metadata for higher-level stamped data types.
+# This is generally used to communicate timestamped data
+# in a particular coordinate frame.
+
+# Two-integer timestamp that is expressed as seconds and nanoseconds.
+builtin_interfaces/Time stamp
+
+# Transform frame with which this data is associated.
+string frame_id
+
+{SEP}
+MSG: builtin_interfaces/Time
+# This message communicates ROS Time defined here:
+# https://design.ros2.org/articles/clock_and_time.html
+
+# The seconds component, valid over all int32 values.
+int32 sec
+
+# The nanoseconds component, valid in the range [0, 1e9).
+uint32 nanosec
+",
+        pose_deps()
+    )
+}
+
+/// Builds an MCAP file in memory.
+pub fn build_mcap(
+    compression: Option<mcap::Compression>,
+    chunk_size: Option<u64>,
+    f: impl FnOnce(&mut mcap::Writer<Cursor<Vec<u8>>>),
+) -> Vec<u8> {
+    let opts = mcap::WriteOptions::new()
+        .compression(compression)
+        .chunk_size(chunk_size)
+        .compression_threads(0);
+    let mut w = opts.create(Cursor::new(Vec::new())).unwrap();
+    f(&mut w);
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+/// Adds a schema and a channel; returns the channel id.
+pub fn channel(
+    w: &mut mcap::Writer<Cursor<Vec<u8>>>,
+    topic: &str,
+    schema_name: &str,
+    schema_encoding: &str,
+    schema: &str,
+    message_encoding: &str,
+) -> u16 {
+    let sid = if schema_name.is_empty() {
+        0
+    } else {
+        w.add_schema(schema_name, schema_encoding, schema.as_bytes())
+            .unwrap()
+    };
+    w.add_channel(sid, topic, message_encoding, &BTreeMap::new())
+        .unwrap()
+}
+
+/// Writes one message.
+pub fn message(w: &mut mcap::Writer<Cursor<Vec<u8>>>, channel: u16, log_time: u64, data: &[u8]) {
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time,
+            publish_time: log_time,
+        },
+        data,
+    )
+    .unwrap();
+}
+
+/// Reads all events of an in-memory log.
+pub fn read(bytes: &[u8], opts: &ReadOptions) -> (Vec<Event>, ReadReport) {
+    let mut r = EventReader::new(bytes, opts).unwrap();
+    let events: Vec<Event> = r.by_ref().collect();
+    (events, r.report())
+}
+
+/// A seekable in-memory stream whose bytes can be looked at while a writer owns it.
+#[derive(Clone, Default)]
+pub struct SharedBuf(pub Rc<RefCell<Cursor<Vec<u8>>>>);
+
+impl SharedBuf {
+    pub fn snapshot(&self) -> Vec<u8> {
+        self.0.borrow().get_ref().clone()
+    }
+}
+
+impl Write for SharedBuf {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.borrow_mut().write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Seek for SharedBuf {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.0.borrow_mut().seek(pos)
+    }
+}
+
+/// A tiny deterministic generator for tests that want noise without proptest.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    pub fn f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+}
+
+/// An episode in the project's format: start pose, then `windows` times a chunk of
+/// `omega` actions and one pose per action.
+pub fn episode(
+    windows: usize,
+    omega: usize,
+    options: adp_log::WriterOptions,
+    flush_each_window: bool,
+) -> Vec<u8> {
+    let mut w = adp_log::EpisodeWriter::with_options(Cursor::new(Vec::new()), options).unwrap();
+    w.write_metadata(
+        &adp_log::LogMetadata::new()
+            .with("preset", "official")
+            .with("omega", omega.to_string()),
+    )
+    .unwrap();
+    let mut rng = Rng(0x9e3779b97f4a7c15);
+    let mut t = 1_000u64;
+    let mut p = [0.4, 0.0, 0.2];
+    w.write_pose(t, p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
+    for i in 0..windows {
+        t += 10;
+        let actions: Vec<[f64; 7]> = (0..omega)
+            .map(|_| {
+                let mut a = [0.0; 7];
+                for v in &mut a {
+                    *v = rng.f64() * 0.02 - 0.01;
+                }
+                a
+            })
+            .collect();
+        w.write_chunk(t, &actions).unwrap();
+        for a in &actions {
+            t += 10;
+            p = [p[0] + a[0], p[1] + a[1], p[2] + a[2]];
+            w.write_pose(t, p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
+        }
+        t += 1;
+        let d = adp_log::LoggedDecision::new(
+            i as u64 + 2,
+            adp_log::LoggedState::Full,
+            adp_log::LoggedReason::InsufficientHistory,
+        );
+        w.write_decision(t, &d).unwrap();
+        if flush_each_window {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap().into_inner()
+}
