@@ -54,7 +54,8 @@ pub struct Gate {
     streak: u32,
     /// Commanded mode: the pose at the start of the next chunk.
     pose: Pose,
-    /// Commanded mode: scratch window.
+    /// Commanded mode: scratch window (rebuilt by every step).
+    #[serde(skip)]
     scratch: WindowMotion,
     /// Observed mode: the open window.
     open: WindowMotion,

@@ -24,6 +24,7 @@ pub mod motion;
 pub mod rule;
 pub mod score;
 pub mod select;
+mod serde_float;
 
 pub use config::{Config, GateConfig};
 pub use decision::{Decision, Reason, State, Thresholds};

@@ -168,7 +168,9 @@ impl Motion {
 pub struct WindowMotion {
     first: Option<([f64; 3], Option<Matrix3<f64>>)>,
     last: Option<([f64; 3], Option<Matrix3<f64>>)>,
+    #[serde(with = "crate::serde_float::vec")]
     steps: Vec<f64>,
+    #[serde(with = "crate::serde_float::vec")]
     angle_steps: Vec<f64>,
     points: usize,
     missing_orientation: bool,

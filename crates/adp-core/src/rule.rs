@@ -35,6 +35,9 @@ use serde::{Deserialize, Serialize};
 use crate::decision::{Reason, State, Thresholds};
 use crate::{Error, Result};
 
+/// The largest extrema window τ accepted (the history is held in memory).
+pub const MAX_TAU: u32 = 4096;
+
 /// Tie and strictness convention at the lower extremum.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -118,10 +121,10 @@ impl Rule {
             Rule::Ema { alpha } if !(alpha > 0.0 && alpha <= 1.0) => {
                 bad("alpha", format!("must be in (0, 1], got {alpha}"))
             }
-            Rule::Extrema { tau, .. } if tau < 2 => {
-                bad("tau", format!("must be at least 2, got {tau}"))
+            Rule::Extrema { tau, .. } if !(2..=MAX_TAU).contains(&tau) => {
+                bad("tau", format!("must be in 2..={MAX_TAU}, got {tau}"))
             }
-            Rule::Periodic { on, off } if on + off == 0 => {
+            Rule::Periodic { on, off } if u64::from(on) + u64::from(off) == 0 => {
                 bad("periodic", "on + off must be positive".to_string())
             }
             Rule::Random { p, .. } if !(0.0..=1.0).contains(&p) => {
@@ -172,8 +175,10 @@ pub struct RuleState {
     /// Deltas seen.
     count: u64,
     /// `Σ δ` in f64, left to right.
+    #[serde(with = "crate::serde_float")]
     sum: f64,
     /// The EMA `m_i`.
+    #[serde(with = "crate::serde_float::option")]
     ema: Option<f64>,
     /// The newest deltas, at most `capacity` (extrema only).
     recent: VecDeque<f64>,
@@ -307,7 +312,7 @@ impl RuleState {
             Rule::Always => baseline(State::Pruned),
             Rule::Never => baseline(State::Full),
             Rule::Periodic { on, off } => {
-                let phase = self.answers % u64::from(on + off);
+                let phase = self.answers % (u64::from(on) + u64::from(off));
                 baseline(if phase < u64::from(on) {
                     State::Pruned
                 } else {
