@@ -22,6 +22,7 @@ from typing import Any
 
 from adp._adp import (
     Decision,
+    EpisodeLogger,
     Gate,
     Query,
     __version__,
@@ -47,6 +48,7 @@ __all__ = [
     "AdpError",
     "ConfigError",
     "Decision",
+    "EpisodeLogger",
     "Gate",
     "InputTypeError",
     "InvalidValueError",

@@ -8,6 +8,7 @@ import numpy.typing as npt
 
 __all__ = [
     "Decision",
+    "EpisodeLogger",
     "Gate",
     "Query",
     "flops",
@@ -146,6 +147,42 @@ class Gate:
     def __getstate__(self) -> bytes: ...
     def __setstate__(self, state: bytes) -> None: ...
     def __getnewargs__(self) -> tuple[()]: ...
+
+@final
+class EpisodeLogger:
+    """Writes one episode to an MCAP file in the project's log format."""
+
+    def __new__(
+        cls,
+        path: Union[str, os.PathLike[str]],
+        *,
+        gate: Optional[Gate] = None,
+        metadata: Optional[dict[str, Any]] = None,
+        compression: Literal["lz4", "zstd", "none"] = "lz4",
+    ) -> "EpisodeLogger": ...
+    @property
+    def path(self) -> str: ...
+    @property
+    def closed(self) -> bool: ...
+    def chunk(
+        self, actions: _ArrayLike, *, time_ns: Optional[int] = None, index: Optional[int] = None
+    ) -> int: ...
+    def pose(
+        self,
+        position: Sequence[float],
+        orientation: Optional[Sequence[float]] = None,
+        *,
+        time_ns: Optional[int] = None,
+        step: Optional[int] = None,
+    ) -> int: ...
+    def decision(self, decision: Decision, *, time_ns: Optional[int] = None) -> None: ...
+    def metadata(self, entries: dict[str, Any]) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+    def __enter__(self) -> "EpisodeLogger": ...
+    def __exit__(
+        self, _exc_type: Optional[type] = None, _exc: Optional[BaseException] = None, _tb: Any = None
+    ) -> bool: ...
 
 @final
 class Query:

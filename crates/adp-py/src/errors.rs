@@ -10,7 +10,8 @@
 //! | `adp_core::Error::Value`           | `adp.InvalidValueError(AdpError, ValueError)` |
 //! | `adp_core::Error::Config`          | `adp.ConfigError(AdpError, ValueError)`     |
 //! | an input of the wrong kind          | `adp.InputTypeError(AdpError, TypeError)`   |
-//! | `adp_log::Error`                   | `adp.LogError(AdpError, OSError)`           |
+//! | `adp_log::Error::Invalid`          | `adp.InvalidValueError(AdpError, ValueError)` |
+//! | any other `adp_log::Error`         | `adp.LogError(AdpError, OSError)`           |
 
 use pyo3::PyErr;
 use pyo3::import_exception;
@@ -22,17 +23,25 @@ import_exception!(adp._errors, ConfigError);
 import_exception!(adp._errors, InputTypeError);
 import_exception!(adp._errors, LogError);
 
-/// A Rust error on its way to Python: `?` on an `adp_core` result inside a binding turns
-/// it into the matching exception (see the module docs).
+/// A Rust error on its way to Python: `?` on an `adp_core` or `adp_log` result inside a
+/// binding turns it into the matching exception (see the module docs).
 #[derive(Debug)]
 pub enum Bridge {
     /// An error of the core crate.
     Core(adp_core::Error),
+    /// An error of the log crate.
+    Log(adp_log::Error),
 }
 
 impl From<adp_core::Error> for Bridge {
     fn from(e: adp_core::Error) -> Self {
         Bridge::Core(e)
+    }
+}
+
+impl From<adp_log::Error> for Bridge {
+    fn from(e: adp_log::Error) -> Self {
+        Bridge::Log(e)
     }
 }
 
@@ -48,6 +57,10 @@ impl From<Bridge> for PyErr {
                     _ => AdpError::new_err(message),
                 }
             }
+            Bridge::Log(e @ adp_log::Error::Invalid { .. }) => {
+                InvalidValueError::new_err(e.to_string())
+            }
+            Bridge::Log(e) => LogError::new_err(e.to_string()),
         }
     }
 }
@@ -55,6 +68,11 @@ impl From<Bridge> for PyErr {
 /// Converts an `adp_core` result into a `PyResult` through [`Bridge`].
 pub fn core<T>(result: adp_core::Result<T>) -> pyo3::PyResult<T> {
     result.map_err(|e| Bridge::Core(e).into())
+}
+
+/// Converts an `adp_log` result into a `PyResult` through [`Bridge`].
+pub fn log<T>(result: adp_log::Result<T>) -> pyo3::PyResult<T> {
+    result.map_err(|e| Bridge::Log(e).into())
 }
 
 /// A [`ShapeError`] about argument `name`: `"{name}: expected {expected}, got {got}"`,

@@ -49,6 +49,12 @@ pub struct PyGate {
 }
 
 impl PyGate {
+    /// The gate's configuration as JSON text (the project's format).
+    pub fn config_json(&self) -> PyResult<String> {
+        serde_json::to_string(self.lock().gate.config())
+            .map_err(|e| errors::config(format!("does not serialise: {e}")))
+    }
+
     fn lock(&self) -> MutexGuard<'_, Inner> {
         // A panic inside the core cannot leave the gate half-updated in a way that
         // matters more than losing the gate: keep serving it.

@@ -9,6 +9,7 @@
 //! - [`score`]: `Query`, `score`, `score_hidden` (SPEC §5);
 //! - [`select`]: `select`, `select_batch`, `keep_count`, `view_quotas` (SPEC §6);
 //! - [`flops`]: `flops`, `flops_model` (SPEC §7);
+//! - [`logger`]: `EpisodeLogger` (MCAP logs through `adp-log`);
 //! - [`convert`]: arrays in (in place when possible), JSON-like values in and out.
 //!
 //! The Python package `adp` re-exports all of it; its stubs are `python/adp/_adp.pyi`.
@@ -17,6 +18,7 @@ pub mod convert;
 pub mod errors;
 pub mod flops;
 pub mod gate;
+pub mod logger;
 pub mod score;
 pub mod select;
 
@@ -29,6 +31,8 @@ pub mod _adp {
     use crate::flops::{flops, flops_model};
     #[pymodule_export]
     use crate::gate::{PyDecision, PyGate};
+    #[pymodule_export]
+    use crate::logger::PyEpisodeLogger;
     #[pymodule_export]
     use crate::score::{PyQuery, score, score_hidden};
     #[pymodule_export]

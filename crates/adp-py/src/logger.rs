@@ -1,0 +1,331 @@
+//! `adp.EpisodeLogger`: writes an episode (action chunks, observed poses, gate decisions)
+//! in the project's MCAP format through `adp_log::EpisodeWriter`.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+use std::sync::{Mutex, MutexGuard};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use adp_core::{Decision, Reason, State};
+use adp_log::{
+    ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState,
+    LoggedThresholds, WriterOptions,
+};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyType};
+
+use crate::convert::{self, Floats};
+use crate::errors::{self, log};
+use crate::gate::{PyDecision, PyGate};
+
+struct Open {
+    writer: EpisodeWriter<BufWriter<File>>,
+    /// The last log time written, so that automatic times strictly increase.
+    last_ns: Option<u64>,
+    /// Whether ω has been recorded in the metadata.
+    omega_written: bool,
+}
+
+/// Writes one episode to an MCAP file in the project's log format (schemas
+/// `adp.ActionChunk` on `/adp/actions`, `adp.EndEffectorPose` on `/adp/ee_pose`,
+/// `adp.GateDecision` on `/adp/decision`, JSON messages, an `adp` metadata record): the
+/// files `adp-cli replay` reads, and that the `mcap` Python library and Foxglove open.
+///
+/// `EpisodeLogger(path, *, gate=None, metadata=None, compression="lz4")`: `gate`
+/// records the gate's configuration (metadata `config`, JSON); `metadata` adds string
+/// entries. Use it as a context manager, or call `close()`: the summary is written
+/// then. `flush()` makes everything written so far survive a crash.
+///
+/// Every write takes an optional `time_ns` (log time, nanoseconds, one clock for the
+/// whole episode); without it the logger uses the wall clock, nudged so that log times
+/// strictly increase in the order of the calls.
+#[pyclass(frozen, module = "adp", name = "EpisodeLogger")]
+pub struct PyEpisodeLogger {
+    path: PathBuf,
+    inner: Mutex<Option<Open>>,
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+        .unwrap_or(0)
+}
+
+fn logged_state(s: State) -> LoggedState {
+    match s {
+        State::Full => LoggedState::Full,
+        State::Pruned => LoggedState::Pruned,
+    }
+}
+
+fn logged_reason(r: Reason) -> LoggedReason {
+    match r {
+        Reason::ColdStart => LoggedReason::ColdStart,
+        Reason::InsufficientHistory => LoggedReason::InsufficientHistory,
+        Reason::Above => LoggedReason::Above,
+        Reason::Below => LoggedReason::Below,
+        Reason::MiddleHold => LoggedReason::MiddleHold,
+        Reason::MiddlePrune => LoggedReason::MiddlePrune,
+        Reason::StreakReset => LoggedReason::StreakReset,
+        Reason::InvalidInput => LoggedReason::InvalidInput,
+        Reason::Baseline => LoggedReason::Baseline,
+    }
+}
+
+/// The log format's record of a core decision.
+pub fn logged_decision(d: &Decision) -> LoggedDecision {
+    LoggedDecision {
+        window: d.window,
+        closed_window: d.closed_window(),
+        state: logged_state(d.state),
+        reason: logged_reason(d.reason),
+        delta: d.delta,
+        thresholds: LoggedThresholds {
+            mean: d.thresholds.mean,
+            ema: d.thresholds.ema,
+            max: d.thresholds.max,
+            min: d.thresholds.min,
+        },
+        raw: d.raw.map(logged_state),
+        streak: Some(d.streak),
+    }
+}
+
+impl PyEpisodeLogger {
+    fn lock(&self) -> MutexGuard<'_, Option<Open>> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Runs `f` on the open writer with the log time to use.
+    fn with_open<T>(
+        &self,
+        time_ns: Option<u64>,
+        f: impl FnOnce(&mut Open, u64) -> PyResult<T>,
+    ) -> PyResult<T> {
+        let mut guard = self.lock();
+        let open = guard.as_mut().ok_or_else(|| {
+            errors::LogError::new_err(format!("{}: the logger is closed", self.path.display()))
+        })?;
+        let t = match time_ns {
+            Some(t) => t,
+            None => {
+                let now = now_ns();
+                match open.last_ns {
+                    Some(last) if now <= last => last.saturating_add(1),
+                    _ => now,
+                }
+            }
+        };
+        let out = f(open, t)?;
+        open.last_ns = Some(open.last_ns.map_or(t, |last| last.max(t)));
+        Ok(out)
+    }
+}
+
+fn compression(s: &str) -> PyResult<ChunkCompression> {
+    match s {
+        "lz4" => Ok(ChunkCompression::Lz4),
+        "zstd" => Ok(ChunkCompression::Zstd),
+        "none" => Ok(ChunkCompression::None),
+        other => Err(errors::value(
+            "compression",
+            format!("expected 'lz4', 'zstd' or 'none', got {other:?}"),
+        )),
+    }
+}
+
+#[pymethods]
+impl PyEpisodeLogger {
+    #[new]
+    #[pyo3(signature = (path, *, gate = None, metadata = None, compression = "lz4"))]
+    fn new(
+        py: Python<'_>,
+        path: PathBuf,
+        gate: Option<&Bound<'_, PyGate>>,
+        metadata: Option<&Bound<'_, PyDict>>,
+        compression: &str,
+    ) -> PyResult<Self> {
+        let options = WriterOptions {
+            compression: self::compression(compression)?,
+            ..WriterOptions::default()
+        };
+        let mut meta = LogMetadata::new();
+        if let Some(gate) = gate {
+            let config = gate.get().config_json()?;
+            meta = meta.with(LogMetadata::CONFIG_KEY, config);
+        }
+        if let Some(entries) = metadata {
+            for (k, v) in entries.iter() {
+                let key: String = k
+                    .extract()
+                    .map_err(|_| errors::input_type("metadata", "keys must be strings"))?;
+                let value: String = match v.extract::<String>() {
+                    Ok(s) => s,
+                    Err(_) => v.str()?.to_cow()?.into_owned(),
+                };
+                meta = meta.with(key, value);
+            }
+        }
+        let target = path.clone();
+        let writer = py.detach(move || -> adp_log::Result<_> {
+            let mut w = EpisodeWriter::create_with(&target, options)?;
+            w.write_metadata(&meta)?;
+            Ok(w)
+        });
+        Ok(PyEpisodeLogger {
+            path,
+            inner: Mutex::new(Some(Open {
+                writer: log(writer)?,
+                last_ns: None,
+                omega_written: false,
+            })),
+        })
+    }
+
+    /// The file being written.
+    #[getter]
+    fn path(&self) -> PathBuf {
+        self.path.clone()
+    }
+
+    /// Whether `close()` was called.
+    #[getter]
+    fn closed(&self) -> bool {
+        self.lock().is_none()
+    }
+
+    /// Logs the action chunk `actions` (`ω × 7`) that the policy decoded for the next
+    /// window, and returns its chunk number (1, 2, … unless `index` sets it). Non-finite
+    /// values are written as JSON `null`.
+    #[pyo3(signature = (actions, *, time_ns = None, index = None))]
+    fn chunk(
+        &self,
+        actions: &Bound<'_, PyAny>,
+        time_ns: Option<u64>,
+        index: Option<u64>,
+    ) -> PyResult<u64> {
+        let chunk = Floats::read(actions, "actions")?;
+        let rows: Vec<[f64; 7]> = match (&chunk, chunk.shape()) {
+            (Floats::F32(a), [w, 7]) if *w >= 1 => a
+                .slice("actions")?
+                .chunks_exact(7)
+                .map(|r| std::array::from_fn(|i| f64::from(r[i])))
+                .collect(),
+            (Floats::F64(a), [w, 7]) if *w >= 1 => a
+                .slice("actions")?
+                .chunks_exact(7)
+                .map(|r| std::array::from_fn(|i| r[i]))
+                .collect(),
+            (_, shape) => {
+                return Err(errors::shape(
+                    "actions",
+                    "an array of shape (ω, 7) with ω ≥ 1",
+                    format!("shape {}", convert::shape_str(shape)),
+                ));
+            }
+        };
+        self.with_open(time_ns, |open, t| {
+            if !open.omega_written {
+                let meta = LogMetadata::new().with(LogMetadata::OMEGA_KEY, rows.len().to_string());
+                log(open.writer.write_metadata(&meta))?;
+                open.omega_written = true;
+            }
+            match index {
+                Some(i) => log(open.writer.write_chunk_numbered(t, i, &rows)).map(|()| i),
+                None => log(open.writer.write_chunk(t, &rows)),
+            }
+        })
+    }
+
+    /// Logs an observed end-effector pose: `position` `[x, y, z]` (metres) and optionally
+    /// `orientation` `[x, y, z, w]`; returns its step counter (0 for the episode's first
+    /// pose, then 1, 2, … after each executed action, unless `step` sets it).
+    #[pyo3(signature = (position, orientation = None, *, time_ns = None, step = None))]
+    fn pose(
+        &self,
+        position: &Bound<'_, PyAny>,
+        orientation: Option<&Bound<'_, PyAny>>,
+        time_ns: Option<u64>,
+        step: Option<u64>,
+    ) -> PyResult<u64> {
+        let p = convert::floats::<3>(position, "position", "[x, y, z] (metres)")?;
+        let q = orientation
+            .map(|q| convert::floats::<4>(q, "orientation", "[x, y, z, w] (quaternion)"))
+            .transpose()?;
+        self.with_open(time_ns, |open, t| match step {
+            Some(s) => log(open.writer.write_pose_step(t, s, p, q)).map(|()| s),
+            None => log(open.writer.write_pose(t, p, q)),
+        })
+    }
+
+    /// Logs a gate decision (what `Gate.step` or `Gate.close_window` returned).
+    #[pyo3(signature = (decision, *, time_ns = None))]
+    fn decision(&self, decision: &Bound<'_, PyDecision>, time_ns: Option<u64>) -> PyResult<()> {
+        let record = logged_decision(&decision.get().0);
+        self.with_open(time_ns, |open, t| {
+            log(open.writer.write_decision(t, &record))
+        })
+    }
+
+    /// Adds entries to the log's `adp` metadata (later entries replace equal keys).
+    fn metadata(&self, entries: &Bound<'_, PyDict>) -> PyResult<()> {
+        let mut meta = LogMetadata::new();
+        for (k, v) in entries.iter() {
+            let key: String = k
+                .extract()
+                .map_err(|_| errors::input_type("metadata", "keys must be strings"))?;
+            let value = match v.extract::<String>() {
+                Ok(s) => s,
+                Err(_) => v.str()?.to_cow()?.into_owned(),
+            };
+            meta = meta.with(key, value);
+        }
+        self.with_open(Some(0), |open, _| log(open.writer.write_metadata(&meta)))
+    }
+
+    /// Ends the current MCAP chunk and flushes the file: a crash after this loses nothing
+    /// written before it.
+    fn flush(&self, py: Python<'_>) -> PyResult<()> {
+        let mut guard = self.lock();
+        let open = guard.as_mut().ok_or_else(|| {
+            errors::LogError::new_err(format!("{}: the logger is closed", self.path.display()))
+        })?;
+        let writer = &mut open.writer;
+        log(py.detach(|| writer.flush()))
+    }
+
+    /// Writes the summary and footer and closes the file. Closing twice does nothing.
+    fn close(&self, py: Python<'_>) -> PyResult<()> {
+        let open = self.lock().take();
+        match open {
+            Some(open) => log(py.detach(move || open.writer.finish().map(drop))),
+            None => Ok(()),
+        }
+    }
+
+    fn __enter__(slf: Bound<'_, Self>) -> Bound<'_, Self> {
+        slf
+    }
+
+    #[pyo3(signature = (_exc_type = None, _exc = None, _tb = None))]
+    fn __exit__(
+        &self,
+        py: Python<'_>,
+        _exc_type: Option<&Bound<'_, PyType>>,
+        _exc: Option<&Bound<'_, PyAny>>,
+        _tb: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<bool> {
+        self.close(py)?;
+        Ok(false)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "EpisodeLogger({:?}, closed={})",
+            self.path.display().to_string(),
+            if self.closed() { "True" } else { "False" }
+        )
+    }
+}
