@@ -252,6 +252,34 @@ pub struct FileReport {
     pub read: ReadReport,
     /// Log time of the first event, ns.
     pub first_time: Option<u64>,
+    /// When the log's metadata names the gate it ran with and that gate differs from the
+    /// replay's: what to try instead.
+    pub config_hint: Option<String>,
+}
+
+/// A hint when the log's metadata names a gate other than the replay's.
+fn config_hint(read: &ReadReport, gate: &GateConfig) -> Option<String> {
+    let meta = read.metadata.as_ref()?;
+    if let Some(cfg) = meta.config() {
+        if let Ok(c) = adp_core::Config::from_json_str(cfg) {
+            if &c.gate != gate {
+                return Some(
+                    "the log's metadata holds the config it ran with, and it differs from this \
+                     replay's gate: save the metadata's config to a file and pass it with --config"
+                        .into(),
+                );
+            }
+            return None;
+        }
+    }
+    let name = meta.preset()?;
+    match GateConfig::preset(name) {
+        Ok(g) if &g != gate => Some(format!(
+            "the log's metadata says it ran with the {name} preset, whose gate differs from this \
+             replay's: try --preset {name}"
+        )),
+        _ => None,
+    }
 }
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -290,8 +318,10 @@ fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
     };
     match setup.mode {
         Some(Mode::Commanded) => plan(Mode::Commanded, false, "asked for (--mode)"),
-        Some(Mode::Observed) if seen.chunks => plan(Mode::Observed, false, "asked for (--mode)"),
-        Some(Mode::Observed) if at_end => plan(
+        Some(Mode::Observed) if seen.chunks && seen.poses => {
+            plan(Mode::Observed, false, "asked for (--mode)")
+        }
+        Some(Mode::Observed) if at_end && seen.poses => plan(
             Mode::Observed,
             true,
             "asked for (--mode); the log has no action chunks",
@@ -323,8 +353,17 @@ fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
     }
 }
 
-/// Why nothing could be replayed, when the log holds no chunk and no pose.
-fn nothing_to_replay(reader: &EventReader<Box<dyn Read + Send>>, seen: Seen) -> anyhow::Error {
+/// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`.
+fn nothing_to_replay(
+    reader: &EventReader<Box<dyn Read + Send>>,
+    setup: &Setup,
+    seen: Seen,
+) -> anyhow::Error {
+    if setup.mode == Some(Mode::Observed) && seen.chunks && !seen.poses {
+        return anyhow!(
+            "nothing to replay in observed mode (--mode observed): the log has action chunks but no poses"
+        );
+    }
     let report = reader.report();
     if let Some(Ending::EndedEarly(e)) = &report.ending {
         if report.events.total() == 0 && report.channels.is_empty() {
@@ -373,7 +412,7 @@ pub fn replay_with_progress(
             }
             plan = decide(setup, seen, true);
             let Some(p) = plan else {
-                return Err(nothing_to_replay(&reader, seen));
+                return Err(nothing_to_replay(&reader, setup, seen));
             };
             if let (Some(bar), Source::Path(p)) = (progress, source) {
                 // The file is read a second time.
@@ -392,7 +431,7 @@ pub fn replay_with_progress(
         }
     }
     let Some(plan) = plan else {
-        return Err(nothing_to_replay(&reader, seen));
+        return Err(nothing_to_replay(&reader, setup, seen));
     };
     run(source, setup, observer, reader, buffer, plan)
 }
@@ -543,6 +582,7 @@ fn run(
         initial,
         audit,
         integrity,
+        config_hint: config_hint(&read, &setup.gate),
         read,
         first_time,
     })

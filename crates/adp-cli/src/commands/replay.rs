@@ -303,6 +303,9 @@ fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
         Format::Json | Format::Csv => {
             if let Some(a) = &report.audit {
                 eprint!("{}", summary::audit_text(a));
+                if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
+                    eprintln!("  note: {hint}");
+                }
             }
         }
     }

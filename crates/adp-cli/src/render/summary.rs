@@ -56,8 +56,17 @@ pub fn file_summary(report: &FileReport, estimate: Option<&Estimate>) -> String 
             let _ = writeln!(s, "file          DAMAGED, replayed what was intact: {why}");
         }
     }
-    if let Some(a) = &report.audit {
-        s.push_str(&audit_text(a));
+    match &report.audit {
+        Some(a) => {
+            s.push_str(&audit_text(a));
+            if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
+                let _ = writeln!(s, "  note: {hint}");
+            }
+        }
+        None if report.read.events.decisions == 0 => {
+            let _ = writeln!(s, "audit         the log holds no run-time decisions");
+        }
+        None => {}
     }
     s
 }
@@ -88,9 +97,14 @@ pub fn mismatch_line(m: &Mismatch) -> String {
     });
     match m.kind {
         Kind::Differs => format!(
-            "window {:>5}: {} differ: logged {} · replayed {}",
+            "window {:>5}: {} {}: logged {} · replayed {}",
             m.window,
             m.what(),
+            if m.what().contains(',') {
+                "differ"
+            } else {
+                "differs"
+            },
             logged.unwrap_or_default(),
             replayed.unwrap_or_default()
         ),

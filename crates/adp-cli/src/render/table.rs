@@ -27,27 +27,28 @@ pub fn header(start: &Start<'_>) -> String {
     let topic = |t: &Option<String>| t.clone().unwrap_or_else(|| "(none)".into());
     let mode = match (start.mode, start.poses_only) {
         (Mode::Commanded, _) => format!(
-            "commanded: chunks on {} ({})",
-            topic(&start.topics.actions),
+            "commanded: δ from the chunks ({})",
             describe_kinematics(start.gate)
         ),
-        (Mode::Observed, Some(omega)) => format!(
-            "observed: poses on {}, windows of ω = {omega} steps",
-            topic(&start.topics.poses)
-        ),
-        (Mode::Observed, None) => format!(
-            "observed: poses on {}, windows from chunks on {}",
-            topic(&start.topics.poses),
-            topic(&start.topics.actions)
-        ),
+        (Mode::Observed, Some(omega)) => {
+            format!("observed: δ from the poses, windows of ω = {omega} steps")
+        }
+        (Mode::Observed, None) => {
+            "observed: δ from the poses, a window per chunk".to_string()
+        }
     };
     let _ = writeln!(s, "mode    {mode} ({})", start.mode_why);
-    if let Some(t) = &start.topics.decisions {
-        let _ = writeln!(s, "audit   against the run-time decisions on {t}");
-    }
     let _ = writeln!(
         s,
-        "window 1 runs {}; t in seconds from the first message; δ and thresholds in metres",
+        "topics  actions {}, poses {}, decisions {}",
+        topic(&start.topics.actions),
+        topic(&start.topics.poses),
+        topic(&start.topics.decisions)
+    );
+    let _ = writeln!(
+        s,
+        "each row: the state decided for `window` from the δ of the window before it; \
+         window 1 runs {}\nt in seconds from the first message; δ and thresholds in metres",
         start.initial
     );
     s
