@@ -42,7 +42,8 @@ fn untouched_log_agrees() {
     let r = run(["replay", &log]);
     assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
     assert!(
-        r.stdout.contains("40 logged decisions, 40 compared: all agree"),
+        r.stdout
+            .contains("40 logged decisions, 40 compared: all agree"),
         "{}",
         r.stdout
     );
@@ -83,8 +84,7 @@ fn a_flipped_state_is_the_first_divergence() {
     let r = run(["replay", &log, "--json"]);
     assert_eq!(r.code, 1);
     assert!(
-        r.stderr
-            .contains(&format!("first divergence: window {k}")),
+        r.stderr.contains(&format!("first divergence: window {k}")),
         "{}",
         r.stderr
     );
@@ -106,7 +106,11 @@ fn a_changed_delta_points_at_the_motion() {
         "{}",
         r.stdout
     );
-    assert!(r.stdout.contains("likely cause: different δ"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("likely cause: different δ"),
+        "{}",
+        r.stdout
+    );
     // Within the tolerance, a tiny difference agrees.
     let (e, mut decisions) = setup(32, 30);
     let d = &mut decisions[k - 2];
@@ -123,8 +127,16 @@ fn missing_and_extra_windows() {
     let log = log_with(&dir, &e, decisions.clone());
     let r = run(["replay", &log]);
     assert_eq!(r.code, 1);
-    assert!(r.stdout.contains("window     7: missing in the log"), "{}", r.stdout);
-    assert!(r.stdout.contains("first divergence: window 7"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("window     7: missing in the log"),
+        "{}",
+        r.stdout
+    );
+    assert!(
+        r.stdout.contains("first divergence: window 7"),
+        "{}",
+        r.stdout
+    );
     // The log's last decisions missing (a run that stopped at success): not a mismatch.
     let (e, mut decisions) = setup(33, 20);
     decisions.truncate(15);
@@ -132,7 +144,8 @@ fn missing_and_extra_windows() {
     let r = run(["replay", &log]);
     assert_eq!(r.code, 0, "{}", r.stdout);
     assert!(
-        r.stdout.contains("5 replayed after the log's last decision"),
+        r.stdout
+            .contains("5 replayed after the log's last decision"),
         "{}",
         r.stdout
     );
@@ -144,7 +157,11 @@ fn missing_and_extra_windows() {
     let log = dir.file("short.mcap", &short_log(&e, &decisions));
     let r = run(["replay", log.to_str().unwrap()]);
     assert_eq!(r.code, 1, "{}", r.stdout);
-    assert!(r.stdout.contains("window    21: missing in the replay"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("window    21: missing in the replay"),
+        "{}",
+        r.stdout
+    );
 }
 
 /// Like [`json_log`] but the last window holds one pose fewer than its chunk's actions.
@@ -183,7 +200,11 @@ fn another_preset_disagrees_and_the_metadata_says_which() {
     assert!(r.stdout.contains("likely cause: same δ"), "{}", r.stdout);
     let r = run(["replay", &log, "--preset", "paper"]);
     assert_eq!(r.code, 1);
-    assert!(r.stdout.contains("likely cause: different δ"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("likely cause: different δ"),
+        "{}",
+        r.stdout
+    );
 }
 
 #[test]
@@ -215,11 +236,7 @@ fn many_files_mismatch_wins_over_success() {
             },
         ),
     );
-    let r = run([
-        "replay",
-        good.to_str().unwrap(),
-        bad.to_str().unwrap(),
-    ]);
+    let r = run(["replay", good.to_str().unwrap(), bad.to_str().unwrap()]);
     assert_eq!(r.code, 1, "{}", r.stdout);
     assert!(r.stdout.contains("audit agrees (12)"), "{}", r.stdout);
     assert!(

@@ -135,11 +135,20 @@ fn table_header_rows_and_summary() {
     let out = &r.stdout;
     assert!(out.starts_with("replay  "), "{out}");
     assert!(out.contains("official preset: extrema rule"), "{out}");
-    assert!(out.contains("observed: δ from the poses, a window per chunk"), "{out}");
-    assert!(out.contains("topics  actions /adp/actions, poses /adp/ee_pose, decisions /adp/decision"), "{out}");
+    assert!(
+        out.contains("observed: δ from the poses, a window per chunk"),
+        "{out}"
+    );
+    assert!(
+        out.contains("topics  actions /adp/actions, poses /adp/ee_pose, decisions /adp/decision"),
+        "{out}"
+    );
     assert!(out.contains("windows       20 ran, 20 decided"), "{out}");
     assert!(out.contains("pruned share  γ = "), "{out}");
-    assert!(out.contains("openvla-oft-7b at ρ = 0.75 (k = 384 of 512"), "{out}");
+    assert!(
+        out.contains("openvla-oft-7b at ρ = 0.75 (k = 384 of 512"),
+        "{out}"
+    );
     assert!(out.contains("assumes one forward per window"), "{out}");
     // One row per decision, windows 2 to 21.
     let rows = out
@@ -249,7 +258,10 @@ fn many_files_summary_and_total() {
     let mut files = Vec::new();
     for seed in 0..5 {
         let e = episode(10 + seed, 15, 8);
-        files.push(dir.file(&format!("ep{seed}.mcap"), &json_log(&e, &JsonLog::default())));
+        files.push(dir.file(
+            &format!("ep{seed}.mcap"),
+            &json_log(&e, &JsonLog::default()),
+        ));
     }
     let mut args = vec!["replay".to_string()];
     args.extend(files.iter().map(|f| f.display().to_string()));
@@ -427,7 +439,10 @@ fn usage_errors_exit_2_and_help_lists_exit_codes() {
 
 #[test]
 fn bundled_example_replays_and_agrees() {
-    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/../../examples/pick_place.mcap");
+    let example = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/pick_place.mcap"
+    );
     let r = run(["replay", example]);
     assert_eq!(r.code, 0, "{}{}", r.stdout, r.stderr);
     assert!(r.stdout.contains("32 compared: all agree"), "{}", r.stdout);

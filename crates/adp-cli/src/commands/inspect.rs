@@ -84,8 +84,8 @@ pub fn render(label: &str, r: &ReadReport) -> String {
             .entries
             .iter()
             .map(|(k, v)| {
-                let v = if v.chars().count() > 40 {
-                    format!("{}…", v.chars().take(40).collect::<String>())
+                let v = if v.chars().count() > 64 {
+                    format!("{}…", v.chars().take(64).collect::<String>())
                 } else {
                     v.clone()
                 };

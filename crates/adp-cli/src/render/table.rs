@@ -33,9 +33,7 @@ pub fn header(start: &Start<'_>) -> String {
         (Mode::Observed, Some(omega)) => {
             format!("observed: δ from the poses, windows of ω = {omega} steps")
         }
-        (Mode::Observed, None) => {
-            "observed: δ from the poses, a window per chunk".to_string()
-        }
+        (Mode::Observed, None) => "observed: δ from the poses, a window per chunk".to_string(),
     };
     let _ = writeln!(s, "mode    {mode} ({})", start.mode_why);
     let _ = writeln!(

@@ -67,7 +67,9 @@ pub fn episode(seed: u64, windows: usize, omega: usize) -> Episode {
         let phase = (w as f64 / 6.0).sin().abs();
         let speed = 0.002 + 0.02 * phase * (1.0 + 0.2 * rng.next());
         let dir = [rng.next(), rng.next(), 0.3 * rng.next()];
-        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt().max(1e-9);
+        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
+            .sqrt()
+            .max(1e-9);
         t += 20_000_000;
         chunk_times.push(t);
         let mut chunk = Vec::new();
@@ -288,7 +290,9 @@ float64 w 1
 pub fn cdr_chunk(actions: &[[f64; 7]]) -> Vec<u8> {
     let mut c = Cdr::new();
     c.u32(2);
-    c.string("steps").u32(actions.len() as u32).u32(actions.len() as u32 * 7);
+    c.string("steps")
+        .u32(actions.len() as u32)
+        .u32(actions.len() as u32 * 7);
     c.string("action").u32(7).u32(7);
     c.u32(0);
     c.u32(actions.len() as u32 * 7);
@@ -343,7 +347,9 @@ pub fn cdr_log(e: &Episode) -> Vec<u8> {
     let c_actions = w
         .add_channel(s_actions, "/policy/actions", "cdr", &none)
         .unwrap();
-    let c_pose = w.add_channel(s_pose, "/robot/ee_pose", "cdr", &none).unwrap();
+    let c_pose = w
+        .add_channel(s_pose, "/robot/ee_pose", "cdr", &none)
+        .unwrap();
     let mut seq = 0;
     let mut put = |w: &mut mcap::Writer<Cursor<Vec<u8>>>, ch: u16, t: u64, data: &[u8]| {
         seq += 1;
@@ -489,11 +495,7 @@ pub fn assert_line(line: &serde_json::Value, d: &Decision) {
     assert_eq!(t["ema"].as_f64(), d.thresholds.ema, "{line}");
     assert_eq!(t["max"].as_f64(), d.thresholds.max, "{line}");
     assert_eq!(t["min"].as_f64(), d.thresholds.min, "{line}");
-    assert_eq!(
-        line["raw"].as_str(),
-        d.raw.map(|s| s.as_str()),
-        "{line}"
-    );
+    assert_eq!(line["raw"].as_str(), d.raw.map(|s| s.as_str()), "{line}");
     assert_eq!(line["streak"], d.streak, "{line}");
 }
 
