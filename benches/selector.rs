@@ -4,30 +4,33 @@
 //! threading as the scoring pass), measured in the same run.
 //!
 //! ```text
-//! cargo bench --bench selector            # full run
-//! cargo bench --bench selector -- --quick # shorter
+//! cargo bench --bench selector            # criterion rows, then the paired table
+//! cargo bench --bench selector -- paired  # the paired table only
+//! cargo bench --bench selector -- --quick # shorter criterion runs
 //! ```
 //!
-//! Rows (`group/function`):
-//! - `selector/projections/{oft-7b,floor}`: scores from `Q`, `K`; floor reads `K` once;
-//! - `selector/query-build/{oft-7b,floor}`: a query from text states and `W_Q`, `W_K`;
-//!   floor reads `W_Q` and `W_K` once;
-//! - `selector/query-score/{oft-7b,floor}`: one step with a built query; floor reads the
-//!   vision states once;
-//! - `selector/naive/oft-7b`: the naive path from hidden states (both projections and
-//!   per-head `Q·Kᵀ`), for the speed-up of `query-score`;
+//! Criterion rows (`group/function`):
+//! - `selector/projections/{oft-7b,floor}`: scores from `Q`, `K`; the floor reads `K`;
+//! - `selector/query/build/{oft-7b,floor}`: a query from text states and `W_Q`, `W_K`;
+//!   the floor reads `W_Q` and `W_K`;
+//! - `selector/query/score/{oft-7b,floor}`: one step with a built query; the floor reads
+//!   the vision states;
+//! - `selector/naive/hidden/oft-7b`: the naive path from hidden states (both
+//!   projections and per-head `Q·Kᵀ`), against which `query/score` is compared;
 //! - `selector/select/512`: selection alone on 512 scores (2 views, split 0.4:0.6,
-//!   ρ = 0.5);
-//! - `*/gqa-32x8` and `*/gqa-32x8-floor`: the same with 8 key heads.
+//!   ρ = 0.5), with a prepared plan and with the plan built per call;
+//! - `.../gqa-32x8` and `.../gqa-32x8/floor`: the same with 8 key heads.
+//!
+//! The paired table times each operation and its floor in alternation, many rounds,
+//! and reports the median of the per-round ratios: on a shared machine, load from other
+//! processes then hits both sides of a ratio alike.
 
 use std::hint::black_box;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use adp::core::score::{Heads, LayerWeights, Query, naive, score_projections, stream_sum};
 use adp::core::select::SelectConfig;
-use criterion::{
-    BenchmarkGroup, Criterion, Throughput, criterion_group, criterion_main, measurement::WallTime,
-};
+use criterion::{BenchmarkGroup, Criterion, Throughput, criterion_group, measurement::WallTime};
 
 const HIDDEN: usize = 4096;
 const TEXT: usize = 35;
@@ -188,5 +191,117 @@ fn bench(c: &mut Criterion) {
     }
 }
 
+/// Times `op` and `floor` in alternation for `rounds` rounds; prints the medians and the
+/// median of the per-round ratios as one table row.
+fn paired<A, B>(
+    name: &str,
+    rounds: usize,
+    mut op: impl FnMut() -> A,
+    mut floor: impl FnMut() -> B,
+) {
+    let (mut ops, mut floors, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let start = Instant::now();
+        black_box(op());
+        let t_op = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        black_box(floor());
+        let t_floor = start.elapsed().as_secs_f64();
+        ops.push(t_op);
+        floors.push(t_floor);
+        ratios.push(t_op / t_floor);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let show = |seconds: f64| {
+        if seconds >= 1e-3 {
+            format!("{:.2} ms", seconds * 1e3)
+        } else {
+            format!("{:.1} µs", seconds * 1e6)
+        }
+    };
+    let (op, floor, ratio) = (median(&mut ops), median(&mut floors), median(&mut ratios));
+    println!("| {name} | {} | {} | {ratio:.2} |", show(op), show(floor));
+}
+
+fn paired_table() {
+    let s = Shapes::new();
+    let q = data(TEXT * OFT.q_dim(), 7, 1.0);
+    let k = data(VISION * OFT.kv_dim(), 8, 1.0);
+    let k_gqa = data(VISION * GQA.kv_dim(), 9, 1.0);
+    let query = Query::build(&s.text, TEXT, s.weights(false), OFT).expect("query");
+    let query_gqa = Query::build(&s.text, TEXT, s.weights(true), GQA).expect("query");
+    let mut out = vec![0.0_f32; VISION];
+    let mut out_gqa = vec![0.0_f32; VISION];
+    println!("\n| paired: op and floor in alternation, medians | op | floor | op / floor |");
+    println!("|---|---|---|---|");
+    paired(
+        "projections/oft-7b vs reading K",
+        400,
+        || score_projections(black_box(&q), TEXT, black_box(&k), VISION, OFT),
+        || stream_sum(black_box(&k)),
+    );
+    paired(
+        "projections/gqa-32x8 vs reading K",
+        400,
+        || score_projections(black_box(&q), TEXT, black_box(&k_gqa), VISION, GQA),
+        || stream_sum(black_box(&k_gqa)),
+    );
+    paired(
+        "query/build/oft-7b vs reading W_Q, W_K",
+        40,
+        || Query::build(black_box(&s.text), TEXT, s.weights(false), OFT),
+        || stream_sum(black_box(&s.w_q)) + stream_sum(black_box(&s.w_k)),
+    );
+    paired(
+        "query/build/gqa-32x8 vs reading W_Q, W_K",
+        40,
+        || Query::build(black_box(&s.text), TEXT, s.weights(true), GQA),
+        || stream_sum(black_box(&s.w_q)) + stream_sum(black_box(&s.w_k_gqa)),
+    );
+    paired(
+        "query/score/oft-7b vs reading the vision states",
+        400,
+        || query.score(black_box(&s.vision), VISION, &mut out),
+        || stream_sum(black_box(&s.vision)),
+    );
+    paired(
+        "query/score/gqa-32x8 vs reading the vision states",
+        400,
+        || query_gqa.score(black_box(&s.vision), VISION, &mut out_gqa),
+        || stream_sum(black_box(&s.vision)),
+    );
+    let mut out = vec![0.0_f32; VISION];
+    paired(
+        "naive/hidden/oft-7b vs query/score/oft-7b",
+        7,
+        || {
+            naive::score_hidden(
+                black_box(&s.text),
+                TEXT,
+                black_box(&s.vision),
+                VISION,
+                s.weights(false),
+                OFT,
+            )
+        },
+        || query.score(black_box(&s.vision), VISION, &mut out),
+    );
+}
+
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
+    let testing = args.iter().any(|a| a == "--test" || a == "--list");
+    if !filters.iter().any(|f| f.as_str() == "paired") {
+        benches();
+        Criterion::default().configure_from_args().final_summary();
+    }
+    if !testing && (filters.is_empty() || filters.iter().any(|f| f.as_str() == "paired")) {
+        paired_table();
+    }
+}
