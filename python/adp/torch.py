@@ -84,7 +84,9 @@ class LayerWeights:
             )
         q_out, hidden = self.w_q.shape
         if self.heads <= 0 or q_out % self.heads:
-            raise ShapeError(f"w_q: expected a width divisible by heads = {self.heads}, got {q_out}")
+            raise ShapeError(
+                f"w_q: expected a width divisible by heads = {self.heads}, got {q_out}"
+            )
         if self.kv_heads <= 0 or self.heads % self.kv_heads:
             raise InvalidValueError(
                 f"heads: kv_heads ({self.kv_heads}) must divide heads ({self.heads})"
@@ -154,6 +156,12 @@ def _as_f32(t: torch.Tensor) -> torch.Tensor:
     return t if t.dtype == torch.float32 else t.float()
 
 
+def _mean_square(x: torch.Tensor) -> torch.Tensor:
+    """``mean(x²)`` over the last axis. (``x.pow(2).mean(-1)`` is the same number but,
+    on some CPU builds of torch, many times slower.)"""
+    return x.square().sum(dim=-1) / x.shape[-1]
+
+
 @dataclasses.dataclass(frozen=True)
 class TorchQuery:
     """A text query ready to score vision states (SPEC §5, factorised), on the device.
@@ -186,7 +194,7 @@ class TorchQuery:
         x = _as_f32(text)
         gamma = None if weights.norm_weight is None else _as_f32(weights.norm_weight)
         if gamma is not None:
-            inv = torch.rsqrt(x.pow(2).mean(dim=-1, keepdim=True) + weights.eps)
+            inv = torch.rsqrt(_mean_square(x).unsqueeze(-1) + weights.eps)
             s = (x * inv).sum(dim=-2) * gamma
         else:
             s = x.sum(dim=-2)
@@ -235,7 +243,7 @@ class TorchQuery:
                 )
             dot = (x @ self.weight.unsqueeze(-1)).squeeze(-1)
         if self.eps is not None:
-            dot = dot * torch.rsqrt(x.pow(2).mean(dim=-1) + self.eps)
+            dot = dot * torch.rsqrt(_mean_square(x) + self.eps)
         scores = dot * self.scale
         if self.offset is not None:
             scores = scores + (self.offset if self.offset.dim() == 0 else self.offset.unsqueeze(-1))
@@ -354,9 +362,7 @@ def select(
     return out if batched else out.squeeze(0)
 
 
-def position_ids(
-    indices: torch.Tensor, prefix: int, suffix: int, vision_len: int
-) -> torch.Tensor:
+def position_ids(indices: torch.Tensor, prefix: int, suffix: int, vision_len: int) -> torch.Tensor:
     """Position ids ``(B, prefix + k + suffix)`` of a sequence ``[prefix tokens, kept
     vision tokens, suffix tokens]`` that keep every token's original position: ``0 …
     prefix-1``, then ``prefix + indices``, then ``prefix + vision_len + (0 … suffix-1)``.
@@ -456,7 +462,9 @@ class VisionSelector:
         return sum(quotas(vision_len, self.ratio, self.views, self.split, self.rounding))
 
     @torch.no_grad()
-    def scores(self, vision: torch.Tensor, text: torch.Tensor, token_ids: Any = None) -> torch.Tensor:
+    def scores(
+        self, vision: torch.Tensor, text: torch.Tensor, token_ids: Any = None
+    ) -> torch.Tensor:
         """``float32`` importance scores ``(B, L_vis)`` (or ``(L_vis,)``) of ``vision``."""
         return self.query(text, token_ids).score(vision)
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,9 @@ GATE_VECTORS = SHARED / "testdata" / "gate-vectors" / "official.jsonl"
 @pytest.fixture(scope="session")
 def gate_vectors() -> list[dict[str, Any]]:
     if not GATE_VECTORS.exists():
-        pytest.fail(f"gate vectors missing: {GATE_VECTORS} (shared test data beside the repository)")
+        pytest.fail(
+            f"gate vectors missing: {GATE_VECTORS} (shared test data beside the repository)"
+        )
     with GATE_VECTORS.open() as f:
         return [json.loads(line) for line in f if line.strip()]
 
@@ -25,3 +29,23 @@ def gate_vectors() -> list[dict[str, Any]]:
 @pytest.fixture(scope="session")
 def repo() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def adp_cli() -> Path:
+    """The `adp-cli` binary of this checkout, built with cargo when needed."""
+    if shutil.which("cargo") is None:
+        pytest.skip("cargo is needed to build adp-cli")
+    out = subprocess.run(
+        ["cargo", "build", "--quiet", "-p", "adp-cli", "--message-format=json"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    for line in out.stdout.splitlines():
+        msg = json.loads(line)
+        exe = msg.get("executable") if msg.get("reason") == "compiler-artifact" else None
+        if exe and Path(exe).name.startswith("adp-cli"):
+            return Path(exe)
+    pytest.fail("cargo built no adp-cli executable")

@@ -56,7 +56,12 @@ def test_cpu_float32_tensor_is_shared_not_copied() -> None:
 
 def test_other_tensors_are_converted_once() -> None:
     t = torch.randn(5, 8)
-    for other in (t.to(torch.bfloat16), t.to(torch.float16), t.to(torch.float64), t.T.contiguous().T):
+    for other in (
+        t.to(torch.bfloat16),
+        t.to(torch.float16),
+        t.to(torch.float64),
+        t.T.contiguous().T,
+    ):
         arr = as_array(other, "x", "float32")
         assert arr.dtype == np.float32
         assert arr.flags.c_contiguous

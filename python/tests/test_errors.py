@@ -30,13 +30,16 @@ def test_hierarchy() -> None:
 def test_each_class_is_raised_by_the_core() -> None:
     with pytest.raises(adp.ShapeError) as shape:
         adp.Gate("paper").step(np.zeros((8, 3)))
-    assert str(shape.value) == "actions: expected an array of shape (ω, 7) with ω ≥ 1, got shape (8, 3)"
+    assert (
+        str(shape.value)
+        == "actions: expected an array of shape (ω, 7) with ω ≥ 1, got shape (8, 3)"
+    )
     with pytest.raises(adp.InvalidValueError) as value:
         adp.select(np.zeros(4, np.float32), 0.0)
     assert str(value.value) == "ratio: must lie in (0, 1], got 0"
     with pytest.raises(adp.ConfigError) as config:
         adp.Gate(rule="median")
-    assert str(config.value).startswith("config: rule = \"median\": unknown variant `median`")
+    assert str(config.value).startswith('config: rule = "median": unknown variant `median`')
     with pytest.raises(adp.InputTypeError) as kind:
         adp.select("0.1 0.2", 0.5)
     assert str(kind.value) == "scores: expected a numeric array, got str"

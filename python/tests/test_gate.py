@@ -129,7 +129,9 @@ def test_overrides_are_checked_like_config_keys() -> None:
     cfg = gate.config
     assert (cfg["cold_start"], cfg["tau"], cfg["reset"]) == (0, 4, False)
     assert set(cfg) == set(adp.Gate.keys())
-    with pytest.raises(adp.ConfigError, match='unknown key "colds_tart"; known keys: .*cold_start'):
+    with pytest.raises(
+        adp.ConfigError, match=r'unknown key "colds_tart"; known keys: .*cold_start'
+    ):
         adp.Gate("paper", colds_tart=1)
     with pytest.raises(adp.ConfigError, match="tau"):
         adp.Gate(tau="three")
@@ -207,7 +209,9 @@ def test_step_from_a_known_start_pose() -> None:
     # chunk rotated by 90° about z moves along y instead of x.
     gate = adp.Gate("paper", distance="net", cold_start=0)
     d = gate.step(
-        CHUNK, start_position=[1.0, 2.0, 3.0], start_orientation=[0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)]
+        CHUNK,
+        start_position=[1.0, 2.0, 3.0],
+        start_orientation=[0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)],
     )
     assert d.delta == pytest.approx(0.08)
     with pytest.raises(adp.InvalidValueError, match="start_orientation: needs start_position"):
@@ -272,9 +276,7 @@ def test_decision_record() -> None:
         "streak": d.streak,
     }
     json.dumps(as_dict)
-    rebuilt = adp.Decision(
-        d.window, d.state, d.reason, d.delta, d.thresholds, d.raw, d.streak
-    )
+    rebuilt = adp.Decision(d.window, d.state, d.reason, d.delta, d.thresholds, d.raw, d.streak)
     assert rebuilt == d
     assert pickle.loads(pickle.dumps(d)) == d
     assert copy.deepcopy(d) == d
@@ -324,7 +326,9 @@ def test_bad_state_is_an_error() -> None:
 
 def test_from_config_files_and_dicts(tmp_path: Path) -> None:
     toml = tmp_path / "gate.toml"
-    toml.write_text('preset = "paper"\ncold_start = 1\n[selector]\nratio = 0.5\nsplit = [0.4, 0.6]\n')
+    toml.write_text(
+        'preset = "paper"\ncold_start = 1\n[selector]\nratio = 0.5\nsplit = [0.4, 0.6]\n'
+    )
     gate = adp.Gate.from_config(toml)
     assert gate.config["cold_start"] == 1
     assert gate.config["distance"] == "arc"
@@ -333,7 +337,14 @@ def test_from_config_files_and_dicts(tmp_path: Path) -> None:
 
     reference = tmp_path / "prune_v2_config.json"
     reference.write_text(
-        json.dumps({"decision_method": "adjacent", "L_eff": 0.15, "qk_keep_ratio": 0.5, "qk_keep_split": "0.4:0.6"})
+        json.dumps(
+            {
+                "decision_method": "adjacent",
+                "L_eff": 0.15,
+                "qk_keep_ratio": 0.5,
+                "qk_keep_split": "0.4:0.6",
+            }
+        )
     )
     ref = adp.Gate.from_config(reference)
     assert ref.config == adp.Gate("official").config
@@ -350,9 +361,12 @@ def test_from_config_files_and_dicts(tmp_path: Path) -> None:
     # ... unless its value is the reference's 0/1.
     assert adp.Gate.from_config({"initial_state": 1}).config["initial_state"] == "pruned"
     # The config of a gate rebuilds the same gate.
-    assert adp.Gate.from_config(adp.Gate("paper", tau=5).config).config == adp.Gate("paper", tau=5).config
+    assert (
+        adp.Gate.from_config(adp.Gate("paper", tau=5).config).config
+        == adp.Gate("paper", tau=5).config
+    )
 
-    with pytest.raises(adp.ConfigError, match="missing.toml"):
+    with pytest.raises(adp.ConfigError, match=r"missing\.toml"):
         adp.Gate.from_config(tmp_path / "missing.toml")
     with pytest.raises(adp.InputTypeError, match="config: expected a path"):
         adp.Gate.from_config(3)  # type: ignore[arg-type]

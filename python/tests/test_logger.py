@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -16,8 +15,6 @@ import pytest
 
 import adp
 
-from .conftest import REPO
-
 
 def episode(path: Path, preset: str = "official", windows: int = 7) -> list[adp.Decision]:
     """A closed-loop episode: per window a chunk, the poses after each action, the
@@ -25,7 +22,9 @@ def episode(path: Path, preset: str = "official", windows: int = 7) -> list[adp.
     gate = adp.Gate(preset)
     rng = np.random.default_rng(3)
     decisions = []
-    with adp.EpisodeLogger(path, gate=gate, metadata={"task": "pick up the cube", "seed": 3}) as log:
+    with adp.EpisodeLogger(
+        path, gate=gate, metadata={"task": "pick up the cube", "seed": 3}
+    ) as log:
         position = np.array([0.4, 0.0, 0.2])
         log.pose(position, [0.0, 0.0, 0.0, 1.0])
         gate.observe(position)
@@ -66,7 +65,11 @@ def test_read_back_with_the_mcap_library(tmp_path: Path) -> None:
             metadata.setdefault(m.name, {}).update(m.metadata)
     assert times == sorted(times)
     assert len(set(times)) == len(times)  # automatic times strictly increase
-    chunks, poses, logged = by_topic["/adp/actions"], by_topic["/adp/ee_pose"], by_topic["/adp/decision"]
+    chunks, poses, logged = (
+        by_topic["/adp/actions"],
+        by_topic["/adp/ee_pose"],
+        by_topic["/adp/decision"],
+    )
     assert [c["index"] for c in chunks] == list(range(1, 8))
     assert all(c["omega"] == 8 and len(c["actions"]) == 8 for c in chunks)
     assert len(poses) == 1 + 7 * 8
@@ -83,35 +86,11 @@ def test_read_back_with_the_mcap_library(tmp_path: Path) -> None:
     assert json.loads(metadata["adp"]["config"]) == adp.Gate("official").config
 
 
-def adp_cli() -> Path:
-    """The `adp-cli` binary of this checkout, built with cargo when needed."""
-    if shutil.which("cargo") is None:
-        pytest.skip("cargo is needed to build adp-cli")
-    out = subprocess.run(
-        ["cargo", "build", "--quiet", "-p", "adp-cli", "--message-format=json"],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    for line in out.stdout.splitlines():
-        msg = json.loads(line)
-        if msg.get("reason") == "compiler-artifact" and msg.get("executable"):
-            if Path(msg["executable"]).name.startswith("adp-cli"):
-                return Path(msg["executable"])
-    pytest.fail("cargo built no adp-cli executable")
-
-
-@pytest.fixture(scope="module")
-def cli() -> Path:
-    return adp_cli()
-
-
-def test_round_trip_through_adp_cli_replay(tmp_path: Path, cli: Path) -> None:
+def test_round_trip_through_adp_cli_replay(tmp_path: Path, adp_cli: Path) -> None:
     path = tmp_path / "episode.mcap"
     decisions = episode(path)
     out = subprocess.run(
-        [str(cli), "replay", str(path), "--preset", "official", "--json"],
+        [str(adp_cli), "replay", str(path), "--preset", "official", "--json"],
         capture_output=True,
         text=True,
         check=False,
@@ -126,7 +105,7 @@ def test_round_trip_through_adp_cli_replay(tmp_path: Path, cli: Path) -> None:
     assert [r["streak"] for r in replayed] == [d.streak for d in decisions]
 
 
-def test_a_wrong_logged_decision_fails_the_audit(tmp_path: Path, cli: Path) -> None:
+def test_a_wrong_logged_decision_fails_the_audit(tmp_path: Path, adp_cli: Path) -> None:
     path = tmp_path / "tampered.mcap"
     gate = adp.Gate("official")
     with adp.EpisodeLogger(path) as log:
@@ -140,8 +119,12 @@ def test_a_wrong_logged_decision_fails_the_audit(tmp_path: Path, cli: Path) -> N
                 gate.observe(p)
             d = gate.close_window()
             flipped = "full" if d.pruned else "pruned"
-            log.decision(adp.Decision(d.window, flipped, d.reason, d.delta, d.thresholds, d.raw, d.streak))
-    out = subprocess.run([str(cli), "replay", str(path)], capture_output=True, text=True, check=False)
+            log.decision(
+                adp.Decision(d.window, flipped, d.reason, d.delta, d.thresholds, d.raw, d.streak)
+            )
+    out = subprocess.run(
+        [str(adp_cli), "replay", str(path)], capture_output=True, text=True, check=False
+    )
     assert out.returncode == 1, (out.stdout, out.stderr)
 
 
@@ -165,7 +148,10 @@ def test_explicit_times_numbers_and_flush(tmp_path: Path) -> None:
     with pytest.raises(adp.LogError, match="the logger is closed"):
         log.pose([0.0, 0.0, 0.0])
     with path.open("rb") as f:
-        messages = [(c.topic, m.log_time, json.loads(m.data)) for _, c, m in reader_mod.make_reader(f).iter_messages()]
+        messages = [
+            (c.topic, m.log_time, json.loads(m.data))
+            for _, c, m in reader_mod.make_reader(f).iter_messages()
+        ]
     assert [t for _, t, _ in messages] == [10, 20, 30, 40, 50]
     assert messages[2][2]["actions"][0] == [None] * 7  # non-finite values as null
     assert messages[3][2]["step"] == 9

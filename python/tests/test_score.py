@@ -38,7 +38,9 @@ def naive_hidden(text, vision, w_q, w_k, heads, kv_heads, b_q=None, b_k=None, ga
     return naive_from_projections(q, k, heads, kv_heads)
 
 
-def layer(rng: np.random.Generator, hidden: int, heads: int, kv_heads: int, head_dim: int, bias: bool):  # type: ignore[no-untyped-def]
+def layer(
+    rng: np.random.Generator, hidden: int, heads: int, kv_heads: int, head_dim: int, bias: bool
+):  # type: ignore[no-untyped-def]
     f = np.float32
     w_q = (rng.normal(size=(heads * head_dim, hidden)) / np.sqrt(hidden)).astype(f)
     w_k = (rng.normal(size=(kv_heads * head_dim, hidden)) / np.sqrt(hidden)).astype(f)
@@ -67,7 +69,9 @@ def test_hidden_against_naive(heads: int, kv_heads: int, bias: bool) -> None:
     kv = None if kv_heads == heads else kv_heads
     got = adp.score_hidden(text, vision, w_q, w_k, heads, kv, b_q, b_k, gamma, 1e-5)
     assert_scores_close(got, want)
-    query = adp.Query.build(text, w_q, w_k, heads, kv_heads=kv, b_q=b_q, b_k=b_k, norm_weight=gamma, eps=1e-5)
+    query = adp.Query.build(
+        text, w_q, w_k, heads, kv_heads=kv, b_q=b_q, b_k=b_k, norm_weight=gamma, eps=1e-5
+    )
     assert (query.hidden, query.heads, query.kv_heads, query.head_dim, query.text_len) == (
         hidden, heads, kv_heads, head_dim, 7,
     )  # fmt: skip
@@ -127,14 +131,18 @@ def test_other_dtypes_are_converted() -> None:
     w_q, w_k, _, _, gamma = layer(rng, 16, 2, 2, 8, False)
     text = rng.normal(size=(3, 16))
     vision = rng.normal(size=(9, 16))
-    want = adp.score_hidden(text.astype(np.float32), vision.astype(np.float32), w_q, w_k, 2, norm_weight=gamma)
-    got = adp.score_hidden(text, vision.T.copy().T, w_q.astype(np.float64), w_k, 2, norm_weight=gamma.tolist())
+    want = adp.score_hidden(
+        text.astype(np.float32), vision.astype(np.float32), w_q, w_k, 2, norm_weight=gamma
+    )
+    got = adp.score_hidden(
+        text, vision.T.copy().T, w_q.astype(np.float64), w_k, 2, norm_weight=gamma.tolist()
+    )
     np.testing.assert_array_equal(got, want)
 
 
 def test_shape_errors_name_the_argument() -> None:
     rng = np.random.default_rng(14)
-    w_q, w_k, b_q, b_k, gamma = layer(rng, 16, 4, 2, 4, True)
+    w_q, w_k, _, b_k, gamma = layer(rng, 16, 4, 2, 4, True)
     text = rng.normal(size=(3, 16)).astype(np.float32)
     vision = rng.normal(size=(9, 16)).astype(np.float32)
     with pytest.raises(adp.ShapeError, match=r"w_k: expected shape \(8, 16\) \(N_kv·d, D\)"):
@@ -149,7 +157,9 @@ def test_shape_errors_name_the_argument() -> None:
         adp.Query.build(text, w_q, w_k, 4, 2, norm_weight=gamma[:4])
     with pytest.raises(adp.ShapeError, match="w_q: expected a width divisible by heads = 5"):
         adp.Query.build(text, w_q, w_k, 5)
-    with pytest.raises(adp.InvalidValueError, match=r"heads: kv_heads \(3\) must divide heads \(4\)"):
+    with pytest.raises(
+        adp.InvalidValueError, match=r"heads: kv_heads \(3\) must divide heads \(4\)"
+    ):
         adp.Query.build(text, w_q, w_k, 4, 3)
     with pytest.raises(adp.InvalidValueError, match="eps: must be finite"):
         adp.Query.build(text, w_q, w_k, 4, 2, eps=-1.0)
@@ -178,8 +188,10 @@ def test_threads_share_one_query() -> None:
                     v = visions[j % 8]
                     s = query.score(v)
                     np.testing.assert_array_equal(s, want[j % 8])
-                    np.testing.assert_array_equal(adp.select(s, 0.5, views=2, split="0.4:0.6"), wanted_kept[j % 8])
-        except BaseException as e:  # noqa: BLE001 - reported below
+                    np.testing.assert_array_equal(
+                        adp.select(s, 0.5, views=2, split="0.4:0.6"), wanted_kept[j % 8]
+                    )
+        except BaseException as e:
             errors.append(e)
 
     threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]

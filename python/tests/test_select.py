@@ -76,7 +76,11 @@ def test_against_the_plain_reading(rounding: str, order: str) -> None:
         views = [int(x) for x in rng.integers(1, 40, size=c)]
         n = sum(views)
         # Few distinct values so that ties are common.
-        scores = rng.integers(0, 5, size=n).astype(np.float32) if trial % 2 else rng.normal(size=n).astype(np.float32)
+        scores = (
+            rng.integers(0, 5, size=n).astype(np.float32)
+            if trial % 2
+            else rng.normal(size=n).astype(np.float32)
+        )
         split = None if trial % 3 == 0 else [float(w) for w in rng.uniform(0.1, 1.0, size=c)]
         ratio = float(rng.uniform(0.05, 1.0))
         k = ref_keep_count(ratio, n, rounding)
@@ -122,7 +126,9 @@ def test_batches() -> None:
     for row, s in zip(kept, scores):
         assert row.tolist() == adp.select(s, 0.25, views=[32, 32], split=[0.25, 0.75]).tolist()
     mean = adp.select_batch(scores, 0.25, views=[32, 32], split=[0.25, 0.75], batch_mean=True)
-    want = adp.select(scores.astype(np.float64).mean(axis=0), 0.25, views=[32, 32], split=[0.25, 0.75])
+    want = adp.select(
+        scores.astype(np.float64).mean(axis=0), 0.25, views=[32, 32], split=[0.25, 0.75]
+    )
     assert (mean == want).all()
     assert adp.select_batch(np.zeros((0, 64), np.float32), 0.25).shape == (0, 16)
 
@@ -147,7 +153,9 @@ def test_errors() -> None:
         adp.select(scores, 0.5, views=3)
     with pytest.raises(adp.InvalidValueError, match="fewer than the 4 views"):
         adp.select(scores, 0.2, views=[2, 2, 2, 2])
-    with pytest.raises(adp.ShapeError, match=r"scores: expected a 1-D array \(L_vis,\) \(use select_batch"):
+    with pytest.raises(
+        adp.ShapeError, match=r"scores: expected a 1-D array \(L_vis,\) \(use select_batch"
+    ):
         adp.select(scores.reshape(2, 4), 0.5)
     with pytest.raises(adp.ShapeError, match=r"scores: expected a 2-D array \(B, L_vis\)"):
         adp.select_batch(scores, 0.5)

@@ -124,10 +124,14 @@ def test_against_the_rust_path(name: str) -> None:
     )  # fmt: skip
     rust_scores = rust.score(np32(vision))
     torch_scores = at.TorchQuery.build(text, w).score(vision)
-    np.testing.assert_allclose(torch_scores.numpy(), rust_scores, rtol=0, atol=1e-5 * np.abs(rust_scores).max())
+    np.testing.assert_allclose(
+        torch_scores.numpy(), rust_scores, rtol=0, atol=1e-5 * np.abs(rust_scores).max()
+    )
     # Rust accepts the CPU tensors themselves (read in place through .numpy()).
-    np.testing.assert_array_equal(adp.Query.build(text, w.w_q, w.w_k, w.heads, w.kv_heads,
-                                                  w.b_q, w.b_k, w.norm_weight, w.eps).score(vision), rust_scores)  # fmt: skip
+    from_tensors = adp.Query.build(
+        text, w.w_q, w.w_k, w.heads, w.kv_heads, w.b_q, w.b_k, w.norm_weight, w.eps
+    )
+    np.testing.assert_array_equal(from_tensors.score(vision), rust_scores)
     for views, split in ((None, None), ([32, 32], [0.4, 0.6]), (2, "0.3:0.7")):
         for rounding in ("official", "paper"):
             for order in ("position", "score"):
@@ -135,14 +139,21 @@ def test_against_the_rust_path(name: str) -> None:
                 want = adp.select(torch_scores.numpy(), 0.4, views, split, rounding, order)  # type: ignore[arg-type]
                 assert got.tolist() == want.tolist()
                 # independently computed scores pick the same tokens
-                assert got.tolist() == adp.select(rust_scores, 0.4, views, split, rounding, order).tolist()  # type: ignore[arg-type]
+                assert (
+                    got.tolist()
+                    == adp.select(rust_scores, 0.4, views, split, rounding, order).tolist()
+                )  # type: ignore[arg-type]
 
 
 def test_selection_matches_rust_on_ties_and_batches() -> None:
     g = torch.Generator().manual_seed(8)
     for trial in range(200):
         n = int(torch.randint(4, 80, (1,), generator=g))
-        scores = torch.randint(0, 4, (3, n), generator=g).float() if trial % 2 else torch.randn(3, n, generator=g)
+        scores = (
+            torch.randint(0, 4, (3, n), generator=g).float()
+            if trial % 2
+            else torch.randn(3, n, generator=g)
+        )
         ratio = float(torch.rand(1, generator=g)) * 0.9 + 0.1
         views = 2 if n % 2 == 0 else None
         split = [0.3, 0.7] if views else None
@@ -185,7 +196,9 @@ def test_bfloat16_model_scores_close_to_float32() -> None:
 
 def test_vision_selector_caches_queries_and_keeps_positions() -> None:
     model = tiny_qwen2()
-    sel = at.VisionSelector(model.layers[0], ratio=0.5, views=[16, 16], split=[0.4, 0.6], cache_size=2)
+    sel = at.VisionSelector(
+        model.layers[0], ratio=0.5, views=[16, 16], split=[0.4, 0.6], cache_size=2
+    )
     text, vision = states(11, 1, 7, HIDDEN), states(12, 1, 32, HIDDEN)
     ids = torch.arange(7).unsqueeze(0)
     first = sel.select(vision, text, token_ids=ids, positions=(1, 5))
@@ -195,7 +208,15 @@ def test_vision_selector_caches_queries_and_keeps_positions() -> None:
     assert first.indices.shape == (1, 16)
     assert torch.equal(first.embeddings[0], vision[0, first.indices[0]])
     assert first.position_ids is not None
-    assert first.position_ids.tolist()[0] == [0, *(1 + first.indices[0]).tolist(), 33, 34, 35, 36, 37]
+    assert first.position_ids.tolist()[0] == [
+        0,
+        *(1 + first.indices[0]).tolist(),
+        33,
+        34,
+        35,
+        36,
+        37,
+    ]
     # cached: a different text with the same ids reuses the query
     again = sel.select(vision, text * 2.0, token_ids=ids)
     assert again.indices is not None
@@ -263,7 +284,9 @@ def test_action_aware_pruner_loop() -> None:
 def test_on_cuda_matches_cpu() -> None:
     model = tiny_qwen2()
     text, vision = states(18, 1, 9, HIDDEN), states(19, 1, 64, HIDDEN)
-    cpu = at.VisionSelector(model.layers[0], ratio=0.4, views=2, split=[0.4, 0.6]).select(vision, text)
+    cpu = at.VisionSelector(model.layers[0], ratio=0.4, views=2, split=[0.4, 0.6]).select(
+        vision, text
+    )
     gpu_model = model.cuda()
     gpu = at.VisionSelector(gpu_model.layers[0], ratio=0.4, views=2, split=[0.4, 0.6]).select(
         vision.cuda(), text.cuda()
