@@ -1,7 +1,280 @@
-//! Replay benchmarks (placeholder).
-use criterion::{Criterion, criterion_group, criterion_main};
+//! Replay throughput, in windows per second, beside the floor of reading the same file.
+//!
+//! Logs of 10 000 windows (ω = 8) are generated here, in memory: the project's JSON format
+//! (through adp-log's writer) and ROS 2 CDR (`Float64MultiArray` chunks, `PoseStamped`
+//! poses). Each replay (read → decode → window → gate → record, no output) is measured
+//! beside `read/…`: the same bytes through the mcap crate's message stream, every message
+//! record visited and none decoded.
+//!
+//! ```text
+//! cargo bench --bench replay
+//! ```
 
-fn bench(_c: &mut Criterion) {}
+#![allow(clippy::unwrap_used)] // benchmark set-up on fixed inputs
+
+use std::collections::BTreeMap;
+use std::hint::black_box;
+use std::io::Cursor;
+use std::sync::Arc;
+use std::time::Duration;
+
+use adp::log::{EpisodeWriter, WriterOptions};
+use adp_cli::engine::{Engine, Input, Mode};
+use adp_cli::replay::{Ignore, Setup, Source, replay};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+
+const WINDOWS: usize = 10_000;
+const OMEGA: usize = 8;
+
+/// Chunks and poses of a synthetic episode (speeds that rise and fall).
+fn episode() -> (Vec<Vec<[f64; 7]>>, Vec<[f64; 3]>) {
+    let mut p = [0.4, 0.0, 0.3];
+    let mut poses = vec![p];
+    let mut chunks = Vec::with_capacity(WINDOWS);
+    for w in 0..WINDOWS {
+        let speed = 0.002 + 0.02 * (w as f64 / 6.0).sin().abs();
+        let chunk: Vec<[f64; 7]> = (0..OMEGA)
+            .map(|k| {
+                let a = (w * OMEGA + k) as f64 * 0.37;
+                let v = [speed * a.cos(), speed * a.sin(), 0.1 * speed];
+                for i in 0..3 {
+                    p[i] += v[i];
+                }
+                poses.push(p);
+                [v[0], v[1], v[2], 0.001, 0.0, 0.0, 1.0]
+            })
+            .collect();
+        chunks.push(chunk);
+    }
+    (chunks, poses)
+}
+
+fn time(i: usize) -> u64 {
+    1_000_000_000 + i as u64 * 10_000_000
+}
+
+fn json_log() -> Vec<u8> {
+    let (chunks, poses) = episode();
+    let mut w =
+        EpisodeWriter::with_options(Cursor::new(Vec::new()), WriterOptions::default()).unwrap();
+    let mut t = 0;
+    w.write_pose(time(t), poses[0], Some([0.0, 0.0, 0.0, 1.0]))
+        .unwrap();
+    for (i, c) in chunks.iter().enumerate() {
+        t += 1;
+        w.write_chunk(time(t), c).unwrap();
+        for p in &poses[i * OMEGA + 1..=(i + 1) * OMEGA] {
+            t += 1;
+            w.write_pose(time(t), *p, Some([0.0, 0.0, 0.0, 1.0]))
+                .unwrap();
+        }
+    }
+    w.finish().unwrap().into_inner()
+}
+
+const FLOAT64_MULTI_ARRAY: &str = "MultiArrayLayout layout\nfloat64[] data\n\
+================================================================================\n\
+MSG: std_msgs/MultiArrayLayout\nMultiArrayDimension[] dim\nuint32 data_offset\n\
+================================================================================\n\
+MSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride\n";
+
+const POSE_STAMPED: &str = "std_msgs/Header header\nPose pose\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+
+/// Little-endian CDR with ROS 2's alignment (relative to the 4-byte header).
+struct Cdr(Vec<u8>);
+
+impl Cdr {
+    fn new() -> Self {
+        Cdr(vec![0, 1, 0, 0])
+    }
+    fn align(&mut self, n: usize) {
+        while (self.0.len() - 4) % n != 0 {
+            self.0.push(0);
+        }
+    }
+    fn u32(&mut self, v: u32) {
+        self.align(4);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.align(8);
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+    fn string(&mut self, s: &str) {
+        self.u32(s.len() as u32 + 1);
+        self.0.extend_from_slice(s.as_bytes());
+        self.0.push(0);
+    }
+}
+
+fn cdr_log(with_poses: bool) -> Vec<u8> {
+    let (chunks, poses) = episode();
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(Some(mcap::Compression::Lz4))
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    let none = BTreeMap::new();
+    let sa = w
+        .add_schema(
+            "std_msgs/msg/Float64MultiArray",
+            "ros2msg",
+            FLOAT64_MULTI_ARRAY.as_bytes(),
+        )
+        .unwrap();
+    let sp = w
+        .add_schema(
+            "geometry_msgs/msg/PoseStamped",
+            "ros2msg",
+            POSE_STAMPED.as_bytes(),
+        )
+        .unwrap();
+    let ca = w.add_channel(sa, "/policy/actions", "cdr", &none).unwrap();
+    let cp = w.add_channel(sp, "/robot/ee_pose", "cdr", &none).unwrap();
+    let mut seq = 0u32;
+    let mut put = |w: &mut mcap::Writer<Cursor<Vec<u8>>>, ch: u16, t: u64, data: &[u8]| {
+        seq = seq.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: seq,
+            log_time: t,
+            publish_time: t,
+        };
+        w.write_to_known_channel(&header, data).unwrap();
+    };
+    let pose = |t: u64, p: [f64; 3]| {
+        let mut c = Cdr::new();
+        c.u32((t / 1_000_000_000) as u32);
+        c.u32((t % 1_000_000_000) as u32);
+        c.string("world");
+        for v in p.into_iter().chain([0.0, 0.0, 0.0, 1.0]) {
+            c.f64(v);
+        }
+        c.0
+    };
+    let mut t = 0;
+    if with_poses {
+        put(&mut w, cp, time(t), &pose(time(t), poses[0]));
+    }
+    for (i, chunk) in chunks.iter().enumerate() {
+        t += 1;
+        let mut c = Cdr::new();
+        c.u32(2);
+        c.string("steps");
+        c.u32(OMEGA as u32);
+        c.u32(OMEGA as u32 * 7);
+        c.string("action");
+        c.u32(7);
+        c.u32(7);
+        c.u32(0);
+        c.u32(OMEGA as u32 * 7);
+        for v in chunk.iter().flatten() {
+            c.f64(*v);
+        }
+        put(&mut w, ca, time(t), &c.0);
+        if with_poses {
+            for p in &poses[i * OMEGA + 1..=(i + 1) * OMEGA] {
+                t += 1;
+                put(&mut w, cp, time(t), &pose(time(t), *p));
+            }
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+/// Every message record visited, none decoded: the floor of any replay of `bytes`.
+fn read_only(bytes: &[u8]) -> usize {
+    let mut n = 0;
+    for m in mcap::read::RawMessageStream::new(bytes).unwrap() {
+        let m = m.unwrap();
+        n += m.data.len() & 1;
+        black_box(&m.header);
+    }
+    n
+}
+
+fn bench(c: &mut Criterion) {
+    let logs: [(&str, Arc<[u8]>); 3] = [
+        ("json", json_log().into()),
+        ("cdr", cdr_log(true).into()),
+        ("cdr-chunks-only", cdr_log(false).into()),
+    ];
+    let official = Setup::preset("official").unwrap();
+    let paper = Setup::preset("paper").unwrap();
+    let mut g = c.benchmark_group("replay");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3))
+        .throughput(Throughput::Elements(WINDOWS as u64));
+    for (name, bytes) in &logs {
+        // Check once that each replay decides every window.
+        g.bench_function(format!("read/{name}"), |b| {
+            b.iter(|| read_only(black_box(bytes)))
+        });
+        let cases: &[(&str, &Setup)] = if name.ends_with("chunks-only") {
+            &[("commanded", &paper)]
+        } else {
+            &[("observed", &official), ("commanded", &paper)]
+        };
+        for (mode, setup) in cases {
+            let source = Source::Bytes(Arc::clone(bytes));
+            let report = replay(&source, setup, &mut Ignore).unwrap();
+            assert_eq!(report.tally.decisions, WINDOWS as u64, "{name}/{mode}");
+            assert_eq!(
+                report.mode,
+                if *mode == "observed" {
+                    Mode::Observed
+                } else {
+                    Mode::Commanded
+                }
+            );
+            g.bench_function(format!("{mode}/{name}"), |b| {
+                b.iter(|| replay(black_box(&source), setup, &mut Ignore).unwrap())
+            });
+        }
+    }
+    // The gate loop alone, on events decoded beforehand: what replay adds to the reader.
+    let events: Vec<adp::log::Event> =
+        adp::log::EventReader::new(&logs[1].1[..], &adp::log::ReadOptions::default())
+            .unwrap()
+            .collect();
+    for (mode, preset) in [(Mode::Observed, "official"), (Mode::Commanded, "paper")] {
+        g.bench_function(format!("loop/{mode}"), |b| {
+            b.iter(|| {
+                let mut engine = Engine::new(adp::core::Gate::preset(preset).unwrap(), mode, None);
+                let mut n = 0u64;
+                for e in &events {
+                    let input = match e {
+                        adp::log::Event::Chunk(c) => Input::Chunk {
+                            log_time: c.log_time,
+                            actions: &c.actions,
+                        },
+                        adp::log::Event::Pose(p) => Input::Pose {
+                            log_time: p.log_time,
+                            position: p.position,
+                            orientation: p.orientation,
+                        },
+                        adp::log::Event::Decision(_) => continue,
+                    };
+                    if let Some(r) = engine.push(input).unwrap() {
+                        n += u64::from(black_box(r).decision.state.is_pruned());
+                    }
+                }
+                n + engine.finish().map_or(0, |_| 1)
+            })
+        });
+    }
+    g.finish();
+}
 
 criterion_group!(benches, bench);
 criterion_main!(benches);

@@ -13,7 +13,7 @@
 //! The first divergence, the mismatch of the lowest window, gets a likely cause
 //! ([`Mismatch::cause`]): later mismatches are often its consequences.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::VecDeque;
 
 use adp_core::{Decision, Reason, State, Thresholds};
 
@@ -247,13 +247,44 @@ impl Report {
     }
 }
 
+/// Decisions waiting for their counterpart, sorted by window. Both sides arrive in window
+/// order, so the queue stays short and reuses its storage (nothing allocated per window).
+#[derive(Debug, Clone)]
+struct Pending<T>(VecDeque<(u64, T)>);
+
+impl<T> Default for Pending<T> {
+    fn default() -> Self {
+        Pending(VecDeque::new())
+    }
+}
+
+impl<T> Pending<T> {
+    fn take(&mut self, window: u64) -> Option<T> {
+        let i = self.0.binary_search_by_key(&window, |(w, _)| *w).ok()?;
+        self.0.remove(i).map(|(_, t)| t)
+    }
+
+    fn put(&mut self, window: u64, item: T) {
+        match self.0.back() {
+            Some((w, _)) if *w >= window => {
+                let i = self.0.partition_point(|(w, _)| *w < window);
+                self.0.insert(i, (window, item));
+            }
+            _ => self.0.push_back((window, item)),
+        }
+    }
+}
+
 /// A streaming audit (see the [module docs](self)).
 #[derive(Debug, Clone, Default)]
 pub struct Audit {
     tolerance: Tolerance,
-    logged: BTreeMap<u64, Logged>,
-    replayed: BTreeMap<u64, Replayed>,
-    seen_logged: BTreeSet<u64>,
+    /// Unmatched logged decisions, by window.
+    logged: Pending<Logged>,
+    /// Unmatched replayed decisions, by window.
+    replayed: Pending<Replayed>,
+    /// Windows logged so far, one bit each.
+    seen_logged: Vec<u64>,
     max_logged: u64,
     max_replayed: u64,
     initial: Option<adp_core::State>,
@@ -281,7 +312,7 @@ impl Audit {
 
     /// A logged decision.
     pub fn logged(&mut self, l: Logged) {
-        if !self.seen_logged.insert(l.window) {
+        if !self.mark_seen(l.window) {
             self.report.duplicates += 1;
             return;
         }
@@ -302,23 +333,33 @@ impl Audit {
                 return;
             }
         }
-        match self.replayed.remove(&l.window) {
+        match self.replayed.take(l.window) {
             Some(r) => self.compare(l, r),
-            None => {
-                self.logged.insert(l.window, l);
-            }
+            None => self.logged.put(l.window, l),
         }
     }
 
     /// A replayed decision.
     pub fn replayed(&mut self, r: Replayed) {
         self.max_replayed = self.max_replayed.max(r.window);
-        match self.logged.remove(&r.window) {
+        match self.logged.take(r.window) {
             Some(l) => self.compare(l, r),
-            None => {
-                self.replayed.insert(r.window, r);
-            }
+            None => self.replayed.put(r.window, r),
         }
+    }
+
+    /// Marks a window as logged; false when it already was.
+    fn mark_seen(&mut self, window: u64) -> bool {
+        let Ok(i) = usize::try_from(window / 64) else {
+            return true;
+        };
+        if i >= self.seen_logged.len() {
+            self.seen_logged.resize(i + 1, 0);
+        }
+        let bit = 1u64 << (window % 64);
+        let fresh = self.seen_logged[i] & bit == 0;
+        self.seen_logged[i] |= bit;
+        fresh
     }
 
     fn compare(&mut self, l: Logged, r: Replayed) {
@@ -357,7 +398,7 @@ impl Audit {
     /// beyond its intact data (after the replay's last window) and are not counted as
     /// missing.
     pub fn finish(mut self, damaged: bool) -> Report {
-        for (_, l) in std::mem::take(&mut self.logged) {
+        for (_, l) in std::mem::take(&mut self.logged).0 {
             if damaged && l.window > self.max_replayed {
                 self.report.beyond_damage += 1;
                 continue;
@@ -372,7 +413,7 @@ impl Audit {
                 replayed: None,
             });
         }
-        for (_, r) in std::mem::take(&mut self.replayed) {
+        for (_, r) in std::mem::take(&mut self.replayed).0 {
             if r.window > self.max_logged {
                 self.report.unlogged_tail += 1;
                 continue;

@@ -12,10 +12,6 @@ use crate::replay::Observer;
 pub const HEADER: &str =
     "window,closed_window,log_time,state,reason,delta,mean,ema,max,min,raw,streak";
 
-fn num(v: Option<f64>) -> String {
-    v.map(|v| v.to_string()).unwrap_or_default()
-}
-
 /// A file name as a CSV field (quoted when it needs to be).
 pub fn field(text: &str) -> String {
     if text.contains([',', '"', '\n', '\r']) {
@@ -25,26 +21,36 @@ pub fn field(text: &str) -> String {
     }
 }
 
-/// One record as a CSV row (with a leading file column when `file` is given).
+fn put(out: &mut impl Write, v: Option<f64>) -> std::io::Result<()> {
+    match v {
+        Some(v) => write!(out, ",{v}"),
+        None => out.write_all(b","),
+    }
+}
+
+/// One record as a CSV row (with a leading file column when `file` is given). Writes
+/// straight to `out`, allocating nothing.
 pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> Result<()> {
     let d = &record.decision;
     let t = &d.thresholds;
     if let Some(f) = file {
         write!(out, "{},", field(f))?;
     }
-    writeln!(
+    write!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{}",
         d.window,
         d.closed_window(),
         record.log_time,
         d.state,
-        d.reason,
-        num(d.delta),
-        num(t.mean),
-        num(t.ema),
-        num(t.max),
-        num(t.min),
+        d.reason
+    )?;
+    for v in [d.delta, t.mean, t.ema, t.max, t.min] {
+        put(out, v)?;
+    }
+    writeln!(
+        out,
+        ",{},{}",
         d.raw.map(|s| s.as_str()).unwrap_or(""),
         d.streak
     )?;
