@@ -133,8 +133,9 @@ class LayerWeights:
         config = getattr(attn, "config", None)
         head_dim = getattr(attn, "head_dim", None) or getattr(config, "head_dim", None)
         if head_dim is None:
-            heads = int(config.num_attention_heads)
-            head_dim = int(q_proj.out_features) // heads
+            if config is None:
+                raise InputTypeError("layer: self_attn has neither head_dim nor a config")
+            head_dim = int(q_proj.out_features) // int(config.num_attention_heads)
         head_dim = int(head_dim)
         norm: Any = getattr(layer, "input_layernorm", None)
         eps = 1e-6
@@ -203,7 +204,9 @@ class TorchQuery:
             q_bar = q_bar + text_len * _as_f32(weights.b_q)
         d = weights.head_dim
         group = weights.heads // weights.kv_heads
-        u = q_bar.unflatten(-1, (weights.kv_heads, group, d)).sum(dim=-2).flatten(-2)
+        lead = tuple(q_bar.shape[:-1])
+        u = q_bar.reshape(*lead, weights.kv_heads, group, d).sum(dim=-2)
+        u = u.reshape(*lead, weights.kv_heads * d)
         w = u @ _as_f32(weights.w_k)
         scale = 1.0 / (weights.heads * text_len * math.sqrt(d))
         offset = None

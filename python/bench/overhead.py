@@ -145,13 +145,18 @@ def reference_select(
 
 
 def bench_scoring(
-    hidden: int, heads: int, text_len: int, views: list[int], calls: int, repeats: int
+    hidden: int,
+    heads: int,
+    text_len: int,
+    views: list[int],
+    calls: int,
+    repeats: int,
+    threads: int,
 ) -> dict[str, Any]:
     import torch
 
     import adp.torch as at
 
-    threads = os.cpu_count() or 1
     torch.set_num_threads(threads)
     head_dim = hidden // heads
     rng = np.random.default_rng(1)
@@ -204,16 +209,21 @@ def bench_scoring(
     assert rust().tolist() == want, "the Rust path keeps the reference's tokens"
     assert on_torch().tolist() == want, "adp.torch keeps the reference's tokens"
 
+    # Beside the reference: each call runs right after the reference's, which evicts the
+    # caches (its weights are 2 × 64 MiB), as in a policy loop between two steps.
     ref_ns, rust_ns = compare(reference, rust, calls, repeats)
     ref2_ns, torch_ns = compare(reference, on_torch, calls, repeats)
-    score_only_ns, _ = compare(lambda: query.score(vision), lambda: None, calls * 4, repeats)
+    # Back to back: the vision states stay in the caches.
+    warm = calls * 20
+    rust_warm_ns, _ = compare(rust, lambda: None, warm, repeats)
+    torch_warm_ns, _ = compare(on_torch, lambda: None, warm, repeats)
+    score_only_ns, _ = compare(lambda: query.score(vision), lambda: None, warm, repeats)
     scores = query.score(vision)
-    select_only_ns, _ = compare(
-        lambda: adp.select(scores, ratio, views=views, split=split),
-        lambda: None,
-        calls * 4,
-        repeats,
-    )
+
+    def select_only() -> Any:
+        return adp.select(scores, ratio, views=views, split=split)
+
+    select_only_ns, _ = compare(select_only, lambda: None, warm, repeats)
     return {
         "shapes": {
             "hidden": hidden,
@@ -225,6 +235,8 @@ def bench_scoring(
         "threads": threads,
         "query_build_ns": build_ns,
         "rust_score_select_ns": rust_ns,
+        "rust_score_select_warm_ns": rust_warm_ns,
+        "torch_score_select_warm_ns": torch_warm_ns,
         "rust_score_ns": score_only_ns,
         "rust_select_ns": select_only_ns,
         "reference_ns": ref_ns,
@@ -249,14 +261,19 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="small shapes and few repetitions")
     parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    parser.add_argument(
+        "--threads", type=int, default=os.cpu_count() or 1, help="threads of torch and of adp"
+    )
     args = parser.parse_args()
+    # Before the first parallel call: rayon reads it when its pool starts.
+    os.environ["RAYON_NUM_THREADS"] = str(args.threads)
 
     if args.quick:
         gate = bench_gate(calls=2_000, repeats=3)
-        scoring = bench_scoring(256, 4, 8, [32, 32], calls=3, repeats=3)
+        scoring = bench_scoring(256, 4, 8, [32, 32], calls=3, repeats=3, threads=args.threads)
     else:
         gate = bench_gate(calls=100_000, repeats=15)
-        scoring = bench_scoring(4096, 32, 35, [256, 256], calls=3, repeats=11)
+        scoring = bench_scoring(4096, 32, 35, [256, 256], calls=3, repeats=11, threads=args.threads)
 
     import torch
 
@@ -277,14 +294,18 @@ def main() -> None:
         f"{s['text']} text tokens, vision {vis}, ρ = 0.5, split 0.4:0.6"
     )
     row("Query.build (once per instruction)", scoring["query_build_ns"])
-    row("query.score + adp.select", scoring["rust_score_select_ns"])
-    row("  of which query.score", scoring["rust_score_ns"])
-    row("  of which adp.select", scoring["rust_select_ns"])
+    print("  right after the reference's step (caches evicted):")
+    row("  query.score + adp.select", scoring["rust_score_select_ns"])
     ratio = scoring["rust_ratio"]
-    row("reference PyTorch scoring + topk", scoring["reference_ns"], f" ({ratio:.0f}× slower)")
-    row("adp.torch score + select (CPU)", scoring["torch_score_select_ns"])
+    row("  reference PyTorch scoring + topk", scoring["reference_ns"], f" ({ratio:.0f}× slower)")
+    row("  adp.torch score + select (CPU)", scoring["torch_score_select_ns"])
     ratio = scoring["torch_ratio"]
-    row("reference, same run", scoring["reference_ns_beside_torch"], f" ({ratio:.0f}× slower)")
+    row("  reference, same run", scoring["reference_ns_beside_torch"], f" ({ratio:.0f}× slower)")
+    print("  back to back (vision states in the caches):")
+    row("  query.score + adp.select", scoring["rust_score_select_warm_ns"])
+    row("    of which query.score", scoring["rust_score_ns"])
+    row("    of which adp.select", scoring["rust_select_ns"])
+    row("  adp.torch score + select (CPU)", scoring["torch_score_select_warm_ns"])
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"gate": gate, "scoring": scoring}, f, indent=2)
