@@ -136,14 +136,13 @@ impl Heads {
                 ),
             });
         }
-        self.kv_dim()
-            .checked_mul(self.group_size())
-            .filter(|_| self.heads.checked_mul(self.head_dim).is_some())
-            .map(|_| ())
-            .ok_or_else(|| Error::Value {
+        match self.heads.checked_mul(self.head_dim) {
+            Some(_) => Ok(()),
+            None => Err(Error::Value {
                 name: "heads",
-                message: format!("{self:?} overflows usize"),
-            })
+                message: format!("{self:?}: heads × head_dim overflows usize"),
+            }),
+        }
     }
 
     /// Width of a query row, `N_h·d`.
