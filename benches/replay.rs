@@ -7,8 +7,12 @@
 //! record visited and none decoded.
 //!
 //! ```text
-//! cargo bench --bench replay
+//! cargo bench --bench replay            # criterion rows, then the paired table
+//! cargo bench --bench replay -- paired  # the paired table only
 //! ```
+//!
+//! The paired table times each replay and its floor in alternation and takes the median of
+//! the per-round ratios, so load from other processes hits both sides of a ratio alike.
 
 #![allow(clippy::unwrap_used)] // benchmark set-up on fixed inputs
 
@@ -16,12 +20,12 @@ use std::collections::BTreeMap;
 use std::hint::black_box;
 use std::io::Cursor;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use adp::log::{EpisodeWriter, WriterOptions};
 use adp_cli::engine::{Engine, Input, Mode};
 use adp_cli::replay::{Ignore, Setup, Source, replay};
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group};
 
 const WINDOWS: usize = 10_000;
 const OMEGA: usize = 8;
@@ -203,11 +207,7 @@ fn read_only(bytes: &[u8]) -> usize {
 }
 
 fn bench(c: &mut Criterion) {
-    let logs: [(&str, Arc<[u8]>); 3] = [
-        ("json", json_log().into()),
-        ("cdr", cdr_log(true).into()),
-        ("cdr-chunks-only", cdr_log(false).into()),
-    ];
+    let logs = logs();
     let official = Setup::preset("official").unwrap();
     let paper = Setup::preset("paper").unwrap();
     let mut g = c.benchmark_group("replay");
@@ -276,5 +276,93 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
+/// Times `op` and `floor` in alternation for `rounds` rounds; prints the medians, the
+/// replay's windows per second and the median of the per-round ratios as one table row.
+fn paired<A, B>(
+    name: &str,
+    rounds: usize,
+    mut op: impl FnMut() -> A,
+    mut floor: impl FnMut() -> B,
+) {
+    let (mut ops, mut floors, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let start = Instant::now();
+        black_box(op());
+        let t_op = start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        black_box(floor());
+        let t_floor = start.elapsed().as_secs_f64();
+        ops.push(t_op);
+        floors.push(t_floor);
+        ratios.push(t_op / t_floor);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (op, floor, ratio) = (median(&mut ops), median(&mut floors), median(&mut ratios));
+    let rate = |t: f64| {
+        let w = WINDOWS as f64 / t;
+        if w >= 1e6 {
+            format!("{:.2} M/s", w / 1e6)
+        } else {
+            format!("{:.0} k/s", w / 1e3)
+        }
+    };
+    println!(
+        "| {name} | {:.2} ms | {} | {:.2} ms | {} | {ratio:.2} |",
+        op * 1e3,
+        rate(op),
+        floor * 1e3,
+        rate(floor)
+    );
+}
+
+fn paired_table() {
+    let logs = logs();
+    let official = Setup::preset("official").unwrap();
+    let paper = Setup::preset("paper").unwrap();
+    println!(
+        "\n| paired, {WINDOWS} windows of ω = {OMEGA}, medians | replay | windows/s | read only | windows/s | replay / read |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for (name, bytes) in &logs {
+        let source = Source::Bytes(Arc::clone(bytes));
+        let cases: &[(&str, &Setup)] = if name.ends_with("chunks-only") {
+            &[("commanded", &paper)]
+        } else {
+            &[("observed", &official), ("commanded", &paper)]
+        };
+        for (mode, setup) in cases {
+            paired(
+                &format!("{mode}/{name}"),
+                15,
+                || replay(black_box(&source), setup, &mut Ignore).unwrap(),
+                || read_only(black_box(bytes)),
+            );
+        }
+    }
+}
+
+fn logs() -> [(&'static str, Arc<[u8]>); 3] {
+    [
+        ("json", json_log().into()),
+        ("cdr", cdr_log(true).into()),
+        ("cdr-chunks-only", cdr_log(false).into()),
+    ]
+}
+
 criterion_group!(benches, bench);
-criterion_main!(benches);
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
+    let testing = args.iter().any(|a| a == "--test" || a == "--list");
+    if !filters.iter().any(|f| f.as_str() == "paired") {
+        benches();
+        Criterion::default().configure_from_args().final_summary();
+    }
+    if !testing && (filters.is_empty() || filters.iter().any(|f| f.as_str() == "paired")) {
+        paired_table();
+    }
+}
