@@ -158,9 +158,9 @@ def _as_f32(t: torch.Tensor) -> torch.Tensor:
 
 
 def _mean_square(x: torch.Tensor) -> torch.Tensor:
-    """``mean(x²)`` over the last axis. (``x.pow(2).mean(-1)`` is the same number but,
-    on some CPU builds of torch, many times slower.)"""
-    return x.square().sum(dim=-1) / x.shape[-1]
+    """``mean(x²)`` over the last axis, in one pass without a temporary (on CPU,
+    ``x.pow(2).mean(-1)`` is the same number several times slower)."""
+    return torch.linalg.vector_norm(x, dim=-1).square() / x.shape[-1]
 
 
 @dataclasses.dataclass(frozen=True)
