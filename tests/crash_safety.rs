@@ -4,6 +4,7 @@
 //!
 //! The writer is this test binary itself, re-run as a child process (`crash_child`
 //! below, active only when `ADP_CRASH_CHILD` names the output file).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};

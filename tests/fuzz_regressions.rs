@@ -1,6 +1,7 @@
 //! The fuzz harnesses (`adp::fuzzing`) as tests: every input the fuzzers kept
 //! (`fuzz/regressions/<target>/`), the bundled example and the conformance files, and
 //! random inputs from proptest, so CI exercises the same code paths without a fuzzer.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use std::path::{Path, PathBuf};
 

@@ -1,6 +1,7 @@
 //! Properties of SPEC §2 over random chunks (proptest): forward kinematics against plain
 //! 4×4 homogeneous products, arc = Σ‖v_u‖ in the body and decoupled frames, net ≤ arc,
 //! and decisions invariant to scaling every translation.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::config::GateConfig;
 use adp_core::kinematics::{EulerOrder, Frame, Kinematics, Pose, RotationParam};

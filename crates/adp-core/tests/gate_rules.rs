@@ -1,5 +1,6 @@
 //! The gate's rules, case by case (SPEC §3–4): ties, the middle case, history
 //! requirements, cold start, the consecutive-prune reset, the fail-safe.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::config::{Config, GateConfig, RuleKind};
 use adp_core::rule::{History, Middle, Ties};

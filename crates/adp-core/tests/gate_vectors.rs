@@ -1,5 +1,6 @@
 //! Every case of the reference gate vectors (`shared/testdata/gate-vectors/official.jsonl`),
 //! run window by window through a gate configured from the case's reference options.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::config::Config;
 use adp_core::kinematics::{Kinematics, Pose};
