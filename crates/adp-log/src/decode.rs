@@ -600,21 +600,15 @@ impl Decoder {
     ) -> Result<Event, DecodeError> {
         match self {
             Decoder::JsonChunk => {
-                let (index, omega, actions) = if *conventions_done {
-                    let m: JsonChunk = json(data)?;
-                    (m.index, m.omega, m.actions.0)
-                } else {
-                    let m: JsonChunkNamed = json(data)?;
-                    if conventions.frame.is_none() {
-                        conventions.frame = m.frame;
-                    }
-                    if conventions.rotation.is_none() {
-                        conventions.rotation = m.rotation;
-                    }
+                let (index, omega, actions) =
+                    match crate::fastjson::chunk(data, conventions, *conventions_done) {
+                        Some(parts) => parts,
+                        None => serde_chunk(data, conventions, *conventions_done)?,
+                    };
+                if !*conventions_done {
                     *conventions_done =
                         conventions.frame.is_some() && conventions.rotation.is_some();
-                    (m.index, m.omega, m.actions.0)
-                };
+                }
                 if actions.is_empty() {
                     return Err(DecodeError::new("the chunk holds no actions"));
                 }
@@ -633,20 +627,11 @@ impl Decoder {
                 }))
             }
             Decoder::JsonPose => {
-                let m: JsonPose = json(data)?;
-                let (position, orientation) = match (m.pose, m.position) {
-                    (Some(p), _) => (p.position, p.orientation.or(m.orientation)),
-                    (None, Some(position)) => (position, m.orientation),
-                    (None, None) => {
-                        return Err(DecodeError::new("no pose.position or position"));
-                    }
+                let (step, position, orientation) = match crate::fastjson::pose(data) {
+                    Some(parts) => parts,
+                    None => serde_pose(data)?,
                 };
-                Ok(pose(
-                    log_time,
-                    m.step,
-                    position.xyz(),
-                    orientation.map(|q| q.xyzw()),
-                ))
+                Ok(pose(log_time, step, position, orientation))
             }
             Decoder::JsonDecision => {
                 let m: JsonDecision = json(data)?;
@@ -679,6 +664,40 @@ impl Decoder {
             Decoder::Cdr(d) => d.decode(log_time, data, role),
         }
     }
+}
+
+type ChunkParts = (Option<u64>, Option<u64>, Vec<Action>);
+type PoseParts3 = (Option<u64>, [f64; 3], Option<[f64; 4]>);
+
+/// The `serde` path of an action chunk (see [`crate::fastjson`] for the fast one).
+fn serde_chunk(
+    data: &[u8],
+    conventions: &mut ChunkConventions,
+    conventions_done: bool,
+) -> Result<ChunkParts, DecodeError> {
+    if conventions_done {
+        let m: JsonChunk = json(data)?;
+        return Ok((m.index, m.omega, m.actions.0));
+    }
+    let m: JsonChunkNamed = json(data)?;
+    if conventions.frame.is_none() {
+        conventions.frame = m.frame;
+    }
+    if conventions.rotation.is_none() {
+        conventions.rotation = m.rotation;
+    }
+    Ok((m.index, m.omega, m.actions.0))
+}
+
+/// The `serde` path of a pose.
+fn serde_pose(data: &[u8]) -> Result<PoseParts3, DecodeError> {
+    let m: JsonPose = json(data)?;
+    let (position, orientation) = match (m.pose, m.position) {
+        (Some(p), _) => (p.position, p.orientation.or(m.orientation)),
+        (None, Some(position)) => (position, m.orientation),
+        (None, None) => return Err(DecodeError::new("no pose.position or position")),
+    };
+    Ok((m.step, position.xyz(), orientation.map(|q| q.xyzw())))
 }
 
 fn json<'a, T: Deserialize<'a>>(data: &'a [u8]) -> Result<T, DecodeError> {
@@ -966,4 +985,214 @@ fn json_pose(v: &serde_json::Value, depth: usize) -> Result<PoseParts, DecodeErr
     Err(DecodeError::new(
         "no position (position/orientation, translation/rotation, or x/y/z)",
     ))
+}
+
+/// The serde path of a pose, for timing tests.
+#[cfg(test)]
+pub(crate) fn tests_serde_pose(data: &[u8]) -> PoseParts3 {
+    serde_pose(data).unwrap_or((None, [0.0; 3], None))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+        fn pick<'a>(&mut self, xs: &[&'a str]) -> &'a str {
+            xs[self.below(xs.len() as u64) as usize]
+        }
+    }
+
+    fn number(r: &mut Rng) -> String {
+        match r.below(12) {
+            0 => "null".into(),
+            1 => r
+                .pick(&[
+                    "0", "-0", "1e400", "1.", "+1", "01", "\"1\"", "true", "1e-400",
+                ])
+                .into(),
+            2 => format!("{}", r.next() as i64),
+            3 => format!("{}e{}", r.below(1000), r.below(40) as i64 - 20),
+            4 => format!("0.{:019}{}", r.next(), r.below(10)),
+            _ => format!("{:?}", f64::from_bits(r.next() >> 2) * 1e-300),
+        }
+    }
+
+    fn ws(r: &mut Rng) -> &'static str {
+        ["", "", " ", "\n\t ", "\r\n"][r.below(5) as usize]
+    }
+
+    fn object(fields: Vec<(String, String)>, r: &mut Rng) -> String {
+        let mut fields = fields;
+        // shuffle, drop, duplicate, add unknown keys
+        for i in (1..fields.len()).rev() {
+            let j = r.below(i as u64 + 1) as usize;
+            fields.swap(i, j);
+        }
+        if r.below(6) == 0 && !fields.is_empty() {
+            fields.remove(0);
+        }
+        if r.below(10) == 0 && !fields.is_empty() {
+            let d = fields[0].clone();
+            fields.push(d);
+        }
+        if r.below(4) == 0 {
+            let k = r.pick(&["\"extra\"", "\"ex\\u0074ra\"", "\"é\"", "\"timestamp\""]);
+            let v = r.pick(&[
+                "{\"sec\":1,\"nsec\":[1,{\"a\":null}]}",
+                "\"a\\\"b\"",
+                "[]",
+                "-1.5e3",
+                "false",
+                "\"é\"",
+            ]);
+            fields.push((k.into(), v.into()));
+        }
+        let body: Vec<String> = fields
+            .into_iter()
+            .map(|(k, v)| format!("{}{k}{}:{}{v}{}", ws(r), ws(r), ws(r), ws(r)))
+            .collect();
+        format!("{{{}}}", body.join(","))
+    }
+
+    fn vec3(r: &mut Rng, w: bool) -> String {
+        let mut f = vec![
+            ("\"x\"".into(), number(r)),
+            ("\"y\"".into(), number(r)),
+            ("\"z\"".into(), number(r)),
+        ];
+        if w {
+            f.push(("\"w\"".into(), number(r)));
+        }
+        if r.below(12) == 0 {
+            return "null".into();
+        }
+        object(f, r)
+    }
+
+    fn pose_text(r: &mut Rng) -> String {
+        let body = object(
+            vec![
+                ("\"position\"".into(), vec3(r, false)),
+                ("\"orientation\"".into(), vec3(r, true)),
+            ],
+            r,
+        );
+        let step = match r.below(5) {
+            0 => "null".to_string(),
+            1 => r.pick(&["1.5", "-1", "18446744073709551616", "7"]).into(),
+            _ => r.below(1000).to_string(),
+        };
+        let body = if r.below(10) == 0 {
+            "null".into()
+        } else {
+            body
+        };
+        object(
+            vec![
+                (
+                    "\"frame_id\"".into(),
+                    r.pick(&["\"world\"", "\"w\\\"x\"", "1"]).into(),
+                ),
+                ("\"step\"".into(), step),
+                ("\"pose\"".into(), body),
+                ("\"position\"".into(), vec3(r, false)),
+                ("\"orientation\"".into(), vec3(r, true)),
+            ],
+            r,
+        )
+    }
+
+    fn chunk_text(r: &mut Rng) -> String {
+        let rows: Vec<String> = (0..r.below(4))
+            .map(|_| {
+                let n = if r.below(10) == 0 { 6 } else { 7 };
+                let v: Vec<String> = (0..n).map(|_| number(r)).collect();
+                format!("[{}]", v.join(","))
+            })
+            .collect();
+        object(
+            vec![
+                (
+                    "\"index\"".into(),
+                    r.pick(&["1", "null", "2.0", "-3", "5"]).into(),
+                ),
+                ("\"omega\"".into(), r.pick(&["1", "2", "null"]).into()),
+                ("\"actions\"".into(), format!("[{}]", rows.join(","))),
+                (
+                    "\"frame\"".into(),
+                    r.pick(&["\"body\"", "null", "3", "\"b\\u00e9\""]).into(),
+                ),
+                (
+                    "\"rotation\"".into(),
+                    r.pick(&["\"euler_xyz\"", "null"]).into(),
+                ),
+            ],
+            r,
+        )
+    }
+
+    fn mutate(r: &mut Rng, s: String) -> Vec<u8> {
+        let mut b = s.into_bytes();
+        if r.below(5) == 0 && !b.is_empty() {
+            let i = r.below(b.len() as u64) as usize;
+            b[i] = r
+                .pick(&["\"", "{", "}", ",", ":", "\\", "0", "e", "\u{0}", "x"])
+                .as_bytes()[0];
+        }
+        b
+    }
+
+    fn bits(v: &[f64]) -> Vec<u64> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Wherever the fast path decodes a message, the serde path decodes it the same.
+    #[test]
+    fn fast_json_agrees_with_serde() {
+        let mut r = Rng(0x5eed);
+        let (mut fast_poses, mut fast_chunks) = (0, 0);
+        for _ in 0..20_000 {
+            let t = pose_text(&mut r);
+            let text = mutate(&mut r, t);
+            if let Some((step, p, q)) = crate::fastjson::pose(&text) {
+                fast_poses += 1;
+                let (s2, p2, q2) = serde_pose(&text).unwrap_or_else(|e| {
+                    panic!("serde refused {}: {e}", String::from_utf8_lossy(&text))
+                });
+                assert_eq!(step, s2);
+                assert_eq!(bits(&p), bits(&p2), "{}", String::from_utf8_lossy(&text));
+                assert_eq!(q.map(|q| bits(&q)), q2.map(|q| bits(&q)));
+            }
+            for done in [false, true] {
+                let t = chunk_text(&mut r);
+                let text = mutate(&mut r, t);
+                let mut c1 = ChunkConventions::default();
+                if let Some((i, w, a)) = crate::fastjson::chunk(&text, &mut c1, done) {
+                    fast_chunks += 1;
+                    let mut c2 = ChunkConventions::default();
+                    let (i2, w2, a2) = serde_chunk(&text, &mut c2, done).unwrap_or_else(|e| {
+                        panic!("serde refused {}: {e}", String::from_utf8_lossy(&text))
+                    });
+                    assert_eq!((i, w), (i2, w2));
+                    let flat = |a: &[Action]| bits(&a.concat());
+                    assert_eq!(flat(&a), flat(&a2), "{}", String::from_utf8_lossy(&text));
+                    assert_eq!(c1, c2, "{}", String::from_utf8_lossy(&text));
+                }
+            }
+        }
+        // The fast path takes most well-formed messages.
+        assert!(fast_poses > 1_500, "{fast_poses}");
+        assert!(fast_chunks > 1_500, "{fast_chunks}");
+    }
 }

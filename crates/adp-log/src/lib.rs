@@ -54,6 +54,7 @@ pub mod cdr;
 pub mod decode;
 mod error;
 mod event;
+mod fastjson;
 pub mod format;
 pub mod path;
 mod reader;

@@ -632,11 +632,12 @@ pub(crate) trait Timed {
 /// An item that still comes out earlier than one already released is counted in
 /// `out_of_order` and released anyway.
 pub(crate) struct Reorder<T> {
-    staging: Vec<T>,
     pending: VecDeque<T>,
     released: usize,
     window: usize,
     in_chunk: bool,
+    /// Whether items pushed since the chunk started broke log-time order.
+    disordered: bool,
     chunk_min: Option<u64>,
     last: Option<u64>,
     pub out_of_order: u64,
@@ -645,11 +646,11 @@ pub(crate) struct Reorder<T> {
 impl<T: Timed> Reorder<T> {
     pub fn new(window: usize) -> Self {
         Reorder {
-            staging: Vec::new(),
             pending: VecDeque::new(),
             released: 0,
             window: window.max(1),
             in_chunk: false,
+            disordered: false,
             chunk_min: None,
             last: None,
             out_of_order: 0,
@@ -669,18 +670,26 @@ impl<T: Timed> Reorder<T> {
     }
 
     pub fn push(&mut self, item: T) {
-        if self.in_chunk {
-            self.staging.push(item);
+        let t = item.time();
+        let in_order = self.pending.back().is_none_or(|b| b.time() <= t);
+        if in_order {
+            self.pending.push_back(item);
+        } else if self.in_chunk {
+            self.pending.push_back(item);
+            self.disordered = true;
         } else {
-            self.staging.push(item);
-            self.merge();
+            // Outside chunks: insert in place (after equal times, keeping file order).
+            let at = self.pending.partition_point(|e| e.time() <= t);
+            self.pending.insert(at.max(self.released), item);
+        }
+        if !self.in_chunk {
             self.cap();
         }
     }
 
     pub fn chunk_end(&mut self) {
         self.in_chunk = false;
-        self.merge();
+        self.sort();
         if let Some(t) = self.chunk_min.take() {
             let upto = self.pending.partition_point(|e| e.time() <= t);
             self.released = self.released.max(upto);
@@ -690,8 +699,17 @@ impl<T: Timed> Reorder<T> {
 
     pub fn finish(&mut self) {
         self.in_chunk = false;
-        self.merge();
+        self.sort();
         self.released = self.pending.len();
+    }
+
+    fn sort(&mut self) {
+        if self.disordered {
+            self.disordered = false;
+            let released = self.released;
+            // A stable sort: equal times keep file order.
+            self.pending.make_contiguous()[released..].sort_by_key(|e| e.time());
+        }
     }
 
     fn cap(&mut self) {
@@ -699,39 +717,6 @@ impl<T: Timed> Reorder<T> {
         if waiting > self.window {
             self.released += waiting - self.window;
         }
-    }
-
-    fn merge(&mut self) {
-        if self.staging.is_empty() {
-            return;
-        }
-        if !self.staging.is_sorted_by_key(|e| e.time()) {
-            self.staging.sort_by_key(|e| e.time());
-        }
-        let first = self.staging[0].time();
-        let in_order = self.pending.back().is_none_or(|b| b.time() <= first);
-        if in_order {
-            self.pending.extend(self.staging.drain(..));
-            return;
-        }
-        // Merge the unreleased part with the batch; ties keep file order (pending first).
-        let keep = self.pending.split_off(self.released);
-        let mut merged = VecDeque::with_capacity(keep.len() + self.staging.len());
-        let mut a = keep.into_iter().peekable();
-        let mut b = self.staging.drain(..).peekable();
-        loop {
-            let take_a = match (a.peek(), b.peek()) {
-                (Some(x), Some(y)) => x.time() <= y.time(),
-                (Some(_), None) => true,
-                (None, Some(_)) => false,
-                (None, None) => break,
-            };
-            let next = if take_a { a.next() } else { b.next() };
-            if let Some(item) = next {
-                merged.push_back(item);
-            }
-        }
-        self.pending.append(&mut merged);
     }
 
     pub fn pop(&mut self) -> Option<T> {

@@ -196,9 +196,13 @@ impl Windower {
             w.poses.truncate(keep);
             self.window(w, true)
         });
-        let (has_start, poses) = match self.last_pose {
-            Some(p) => (true, vec![p]),
-            None => (false, Vec::new()),
+        let mut poses = Vec::with_capacity(c.actions.len() + 2);
+        let has_start = match self.last_pose {
+            Some(p) => {
+                poses.push(p);
+                true
+            }
+            None => false,
         };
         self.open = Some(Open {
             chunk: c,
@@ -250,7 +254,9 @@ impl Windower {
         if self.steps.len() < omega + 1 {
             return None;
         }
-        let poses = std::mem::replace(&mut self.steps, vec![p]);
+        let mut next = Vec::with_capacity(omega + 1);
+        next.push(p);
+        let poses = std::mem::replace(&mut self.steps, next);
         self.count += 1;
         Some(Window {
             window: self.count,

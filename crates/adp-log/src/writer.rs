@@ -24,10 +24,11 @@ use crate::walk::{self, Damage, Ending, Reorder, Sink, Timed, Walker};
 pub enum ChunkCompression {
     /// No compression.
     None,
-    /// LZ4 frames: fast to write and to read back (the default).
-    #[default]
+    /// LZ4 frames.
     Lz4,
-    /// Zstandard: smaller files, slower to read back.
+    /// Zstandard (the default): the smallest files, and as fast to read back as LZ4 in this
+    /// crate's measurements, because there are fewer bytes to move.
+    #[default]
     Zstd,
 }
 
@@ -44,7 +45,7 @@ impl ChunkCompression {
 /// Options of [`EpisodeWriter`].
 #[derive(Debug, Clone)]
 pub struct WriterOptions {
-    /// Chunk compression (default [`ChunkCompression::Lz4`]).
+    /// Chunk compression (default [`ChunkCompression::Zstd`]).
     pub compression: ChunkCompression,
     /// Target uncompressed size of an MCAP chunk in bytes (default 1 MiB). A chunk also ends
     /// at every [`EpisodeWriter::flush`].
@@ -460,7 +461,8 @@ struct CopySink<W: Write + Seek> {
     channel_ids: BTreeMap<u16, u16>,
     reorder: Reorder<RawMessage>,
     decisions: std::iter::Peekable<std::vec::IntoIter<DecisionEvent>>,
-    decision_channel: u16,
+    decision_topic: String,
+    decision_channel: Option<u16>,
     decision_seq: u32,
     buf: Vec<u8>,
     error: Option<Error>,
@@ -475,15 +477,40 @@ impl<W: Write + Seek> CopySink<W> {
         }
     }
 
+    /// The decision channel, declared on first use so that the input's channels come
+    /// first in the output.
+    fn decision_channel(&mut self) -> Result<u16> {
+        if let Some(c) = self.decision_channel {
+            return Ok(c);
+        }
+        let id = self.out.add_schema(
+            GATE_DECISION_SCHEMA,
+            "jsonschema",
+            GATE_DECISION_JSONSCHEMA.as_bytes(),
+        )?;
+        let c = self
+            .out
+            .add_channel(id, &self.decision_topic, "json", &BTreeMap::new())?;
+        self.decision_channel = Some(c);
+        Ok(c)
+    }
+
     fn write_decisions_before(&mut self, t: Option<u64>) {
         while let Some(d) = self.decisions.next_if(|d| t.is_none_or(|t| d.log_time < t)) {
+            let channel_id = match self.decision_channel() {
+                Ok(c) => c,
+                Err(e) => {
+                    self.fail(e);
+                    return;
+                }
+            };
             self.buf.clear();
             if let Err(e) = serde_json::to_writer(&mut self.buf, &d.decision) {
                 self.fail(e);
                 return;
             }
             let header = MessageHeader {
-                channel_id: self.decision_channel,
+                channel_id,
                 sequence: self.decision_seq,
                 log_time: d.log_time,
                 publish_time: d.log_time,
@@ -618,14 +645,7 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
     decisions: impl IntoIterator<Item = DecisionEvent>,
     options: &CopyOptions,
 ) -> Result<(W, CopyReport)> {
-    let mut out = options.writer.mcap()?.create(output)?;
-    let id = out.add_schema(
-        GATE_DECISION_SCHEMA,
-        "jsonschema",
-        GATE_DECISION_JSONSCHEMA.as_bytes(),
-    )?;
-    let decision_channel =
-        out.add_channel(id, &options.decision_topic, "json", &BTreeMap::new())?;
+    let out = options.writer.mcap()?.create(output)?;
     let mut decisions: Vec<DecisionEvent> = decisions.into_iter().collect();
     decisions.sort_by_key(|d| d.log_time);
     let mut sink = CopySink {
@@ -634,7 +654,8 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
         channel_ids: BTreeMap::new(),
         reorder: Reorder::new(options.read.reorder_window),
         decisions: decisions.into_iter().peekable(),
-        decision_channel,
+        decision_topic: options.decision_topic.clone(),
+        decision_channel: None,
         decision_seq: 0,
         buf: Vec::new(),
         error: None,
