@@ -208,14 +208,15 @@ def main() -> None:
     parser.add_argument(
         "--quick", action="store_true", help="a smaller model and images (a smoke run)"
     )
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
     args = parser.parse_args()
 
-    torch.set_num_threads(os.cpu_count() or 1)
+    torch.set_num_threads(args.threads)
     size = 64 if args.quick else 128  # 64 or 256 patches per view
     if args.quick:
         vla = TinyVLA.build(hidden=64, layers=2, heads=4, kv_heads=2, seed=args.seed)
     else:
-        vla = TinyVLA.build(hidden=512, layers=6, heads=8, kv_heads=4, seed=args.seed)
+        vla = TinyVLA.build(hidden=256, layers=4, heads=8, kv_heads=4, seed=args.seed)
     per_view = (size // PATCH) ** 2
     views = [per_view, per_view]
     embed = vla.model.get_input_embeddings()
@@ -320,7 +321,8 @@ def main() -> None:
     def row(label: str, xs: list[float], note: str = "") -> None:
         print(f"  {label:<30}{ms(xs)}{note}")
 
-    print(f"\nlatency on this CPU ({torch.get_num_threads()} torch threads), medians:")
+    load = f", load average {os.getloadavg()[0]:.1f}" if hasattr(os, "getloadavg") else ""
+    print(f"\nlatency on this CPU ({torch.get_num_threads()} torch threads{load}), medians:")
     row("LLM forward, full vision", timings["full"], f"   ({len(timings['full'])} in the loop)")
     row("LLM forward, pruned", timings["pruned"], f"   ({len(timings['pruned'])} in the loop)")
     row("score + select (pruned only)", timings["select"])
