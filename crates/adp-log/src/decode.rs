@@ -14,8 +14,10 @@
 //! an array of numbers (`ω × 7`, row-major) or a `MultiArray`-like message (with `layout`
 //! and `data`); for poses a `Pose`-like message (`position` and optionally `orientation`),
 //! a `Transform`-like one (`translation`, `rotation`), a `Point`-like one (`x`, `y`, `z`),
-//! a message holding one of those under `pose` or `transform`, or an array of 3 (position)
-//! or 7 (position then quaternion `x, y, z, w`) numbers.
+//! a message holding one of those (found under `pose` or `transform` first, then in the
+//! other fields in order), or an array of 3 (position) or 7 (position then quaternion
+//! `x, y, z, w`) numbers. Without a field path the message itself is searched that way, so
+//! a channel named as the pose topic usually needs none.
 
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};

@@ -4,7 +4,7 @@
 //! events: action chunks, observed end-effector poses and gate decisions. This crate knows
 //! nothing of the gate; the gate (`adp-core`) knows nothing of MCAP.
 //!
-//! - **Format** ([`format`], `docs/log-format.md`): JSON messages with `jsonschema`
+//! - **Format** ([`format`](mod@format), `docs/log-format.md`): JSON messages with `jsonschema`
 //!   schemas `adp.ActionChunk` (`/adp/actions`), `adp.EndEffectorPose` (`/adp/ee_pose`) and
 //!   `adp.GateDecision` (`/adp/decision`), and an `adp` metadata record; version
 //!   [`FORMAT_VERSION`].
