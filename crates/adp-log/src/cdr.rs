@@ -23,6 +23,9 @@ use crate::ros2msg::{ArrayKind, BaseType, FieldDef, MessageDefinition, MessageTy
 /// Deepest nesting of message types a plan follows (guards against recursive definitions).
 const MAX_DEPTH: usize = 32;
 
+/// The most fields (counted once per place they appear) a plan may compile.
+const MAX_FIELDS: usize = 1 << 16;
+
 /// Fixed primitive arrays up to this length become block reads; longer ones a loop.
 const MAX_FIXED_LEAVES: usize = 64;
 
@@ -208,6 +211,9 @@ impl FieldWant<'_> {
 
 struct Builder<'d> {
     def: &'d MessageDefinition,
+    /// Fields left to compile: a definition whose nested types multiply out to more
+    /// is refused rather than compiled for ever.
+    budget: &'d std::cell::Cell<usize>,
     ops: Vec<Op>,
     block: Option<(usize, usize, Vec<Leaf>)>,
 }
@@ -229,9 +235,10 @@ fn leaf(w: &Want, path: &str) -> Result<u16> {
 }
 
 impl<'d> Builder<'d> {
-    fn new(def: &'d MessageDefinition) -> Self {
+    fn new(def: &'d MessageDefinition, budget: &'d std::cell::Cell<usize>) -> Self {
         Builder {
             def,
+            budget,
             ops: Vec::new(),
             block: None,
         }
@@ -310,6 +317,14 @@ impl<'d> Builder<'d> {
             }
         }
         for field in &ty.fields {
+            let left = self.budget.get();
+            if left == 0 {
+                return Err(path_error(
+                    path,
+                    format!("the type expands to more than {MAX_FIELDS} fields"),
+                ));
+            }
+            self.budget.set(left - 1);
             let sub = if path.is_empty() {
                 field.name.clone()
             } else {
@@ -412,7 +427,7 @@ impl<'d> Builder<'d> {
                 if field.array == ArrayKind::Single {
                     return self.message(ty, default, path, depth + 1);
                 }
-                let mut body = Builder::new(self.def);
+                let mut body = Builder::new(self.def, self.budget);
                 body.message(ty, default, path, depth + 1)?;
                 let body = body.finish();
                 let mut picks: Vec<(usize, Vec<Op>)> = Vec::new();
@@ -428,7 +443,7 @@ impl<'d> Builder<'d> {
                         (None, Some(w)) => WantRef::of(w),
                         (None, None) => WantRef::Nothing,
                     };
-                    let mut b = Builder::new(self.def);
+                    let mut b = Builder::new(self.def, self.budget);
                     b.message(ty, w, path, depth + 1)?;
                     picks.push((k, b.finish()));
                 }
@@ -475,7 +490,8 @@ impl CdrPlan {
             }
             node.all = Some(out);
         }
-        let mut b = Builder::new(def);
+        let budget = std::cell::Cell::new(MAX_FIELDS);
+        let mut b = Builder::new(def, &budget);
         b.message(def.root(), WantRef::of(&root), "", 0)?;
         let mut ops = b.finish();
         while ops.last().is_some_and(|op| !op.has_reads()) {

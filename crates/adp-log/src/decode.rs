@@ -354,7 +354,7 @@ fn cdr_poses(def: &MessageDefinition, path: &FieldPath) -> Result<CdrDecoder> {
         message: m,
     };
     let (requests, map) = match cdr::resolve(def, path)? {
-        Target::Message(ty) => pose_requests(def, ty, path, 0)?.ok_or_else(|| {
+        Target::Message(ty) => pose_requests(def, ty, path, 0, &mut 0)?.ok_or_else(|| {
             bad(format!(
                 "{} has no position (position/orientation, translation/rotation, or x/y/z)",
                 ty.name
@@ -388,8 +388,11 @@ fn pose_requests(
     ty: &MessageType,
     path: &FieldPath,
     depth: usize,
+    visits: &mut usize,
 ) -> Result<Option<(Vec<FieldPath>, CdrMap)>> {
-    if depth > 4 {
+    // A bounded search: four levels down, a few thousand types looked at.
+    *visits += 1;
+    if depth > 4 || *visits > 4096 {
         return Ok(None);
     }
     for (pos_name, rot_name) in [("position", "orientation"), ("translation", "rotation")] {
@@ -426,7 +429,7 @@ fn pose_requests(
     );
     for inner in names {
         if let Some(t) = message_field(def, ty, inner) {
-            if let Some(found) = pose_requests(def, t, &path.join(inner)?, depth + 1)? {
+            if let Some(found) = pose_requests(def, t, &path.join(inner)?, depth + 1, visits)? {
                 return Ok(Some(found));
             }
         }

@@ -859,3 +859,25 @@ proptest! {
         prop_assert_eq!(flat, data);
     }
 }
+
+#[test]
+fn exponential_definitions_are_refused_quickly() {
+    // Each level holds the next twice: 2^40 fields once flattened.
+    let mut text = String::from("t/L0 a\nt/L0 b\n");
+    for i in 0..40 {
+        text += &format!(
+            "================================================================================\nMSG: t/L{i}\nt/L{} a\nt/L{} b\n",
+            i + 1,
+            i + 1
+        );
+    }
+    text += "================================================================================\nMSG: t/L40\nfloat64 x\n";
+    let def = MessageDefinition::parse("t/msg/Root", &text).unwrap();
+    let start = std::time::Instant::now();
+    let e = CdrPlan::compile(&def, &paths(&["a"])).unwrap_err();
+    assert!(start.elapsed().as_secs() < 5);
+    assert!(
+        e.to_string().contains("fields") || e.to_string().contains("deeper"),
+        "{e}"
+    );
+}
