@@ -466,3 +466,24 @@ fn bundled_example_replays_and_agrees() {
         assert_eq!(line["thresholds"]["max"].as_f64(), d.thresholds.max);
     }
 }
+
+#[test]
+fn a_pose_stamped_with_the_next_chunk_still_ends_its_window() {
+    // A logger on simulation time stamps the last pose of a window and the next chunk
+    // alike. The pose comes first in the log: it ends its window, as a gate fed
+    // observe() and close_window() at run time sees it.
+    let mut e = episode(23, 12, 8);
+    for i in 1..e.chunks.len() {
+        e.chunk_times[i] = e.pose_times[i * e.omega];
+    }
+    let dir = TempDir::new("same-time");
+    let log = dir.file("ep.mcap", &json_log(&e, &JsonLog::default()));
+    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let lines = json_lines(&r.stdout);
+    let expected = observed_decisions(&e, official());
+    assert_eq!(lines.len(), expected.len());
+    for (line, d) in lines.iter().zip(&expected) {
+        assert_line(line, d);
+    }
+}
