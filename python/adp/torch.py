@@ -160,7 +160,8 @@ def _as_f32(t: torch.Tensor) -> torch.Tensor:
 def _mean_square(x: torch.Tensor) -> torch.Tensor:
     """``mean(x²)`` over the last axis, in one pass without a temporary (on CPU,
     ``x.pow(2).mean(-1)`` is the same number several times slower)."""
-    return torch.linalg.vector_norm(x, dim=-1).square() / x.shape[-1]
+    norm: torch.Tensor = torch.linalg.vector_norm(x, dim=-1)
+    return norm.square() / x.shape[-1]
 
 
 @dataclasses.dataclass(frozen=True)

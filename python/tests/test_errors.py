@@ -59,6 +59,18 @@ def test_errors_pickle() -> None:
     assert str(back) == str(err)
 
 
+def test_poses_must_be_numbers() -> None:
+    gate = adp.Gate()
+    with pytest.raises(
+        adp.InputTypeError, match=r"position: expected 3 numbers \[x, y, z\] \(metres\), got a list"
+    ):
+        gate.observe(["a", "b", "c"])
+    with pytest.raises(adp.InputTypeError, match=r"position: expected 3 numbers .*, got float"):
+        gate.observe(1.0)  # type: ignore[arg-type]
+    with pytest.raises(adp.InputTypeError, match=r"position: expected 3 numbers .*, got str"):
+        gate.observe("abc")  # type: ignore[arg-type]
+
+
 def test_ragged_lists_are_input_type_errors() -> None:
     with pytest.raises(adp.InputTypeError, match="scores: expected a numeric array"):
         adp.select([[1.0, 2.0], [3.0]], 0.5)

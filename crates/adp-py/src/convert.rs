@@ -136,11 +136,30 @@ pub fn floats<const N: usize>(
     if let Ok(values) = obj.extract::<[f64; N]>() {
         return Ok(values);
     }
-    let got = match obj.len() {
-        Ok(n) => format!("{n} values"),
-        Err(_) => format!("an object of type {}", type_name(obj)),
-    };
-    Err(errors::shape(name, format!("{N} numbers {what}"), got))
+    if obj.is_instance_of::<PyString>() {
+        return Err(errors::input_type(
+            name,
+            format!("expected {N} numbers {what}, got str"),
+        ));
+    }
+    match obj.len() {
+        Ok(n) if n == N => Err(errors::input_type(
+            name,
+            format!(
+                "expected {N} numbers {what}, got a {} holding other values",
+                type_name(obj)
+            ),
+        )),
+        Ok(n) => Err(errors::shape(
+            name,
+            format!("{N} numbers {what}"),
+            format!("{n} values"),
+        )),
+        Err(_) => Err(errors::input_type(
+            name,
+            format!("expected {N} numbers {what}, got {}", type_name(obj)),
+        )),
+    }
 }
 
 /// The name of `obj`'s type, for messages.
