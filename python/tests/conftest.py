@@ -33,11 +33,21 @@ def repo() -> Path:
 
 @pytest.fixture(scope="session")
 def adp_cli() -> Path:
-    """The `adp-cli` binary of this checkout, built with cargo when needed."""
+    """The `adp-cli` binary of this checkout, built with cargo when needed (in the `test`
+    profile, which `cargo test --workspace` of the test command has already built)."""
     if shutil.which("cargo") is None:
         pytest.skip("cargo is needed to build adp-cli")
     out = subprocess.run(
-        ["cargo", "build", "--quiet", "-p", "adp-cli", "--message-format=json"],
+        [
+            "cargo",
+            "build",
+            "--quiet",
+            "--profile",
+            "test",
+            "-p",
+            "adp-cli",
+            "--message-format=json",
+        ],
         cwd=REPO,
         capture_output=True,
         text=True,
