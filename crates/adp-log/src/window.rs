@@ -10,9 +10,13 @@
 //!
 //! A [`Windower`] consumes events in log-time order (as [`EventReader`](crate::EventReader)
 //! yields them) and hands out each [`Window`] as soon as it is known, holding only the
-//! current window's poses. Decision events are ignored. Times compare as the SPEC says:
-//! "at or before" is `≤` and "before" is `<` in log time, so a pose logged at the same
-//! time as a chunk is that chunk's start pose, not the previous window's last pose.
+//! current window's poses. Decision events are ignored. "At or before" and "before" are
+//! read in the log's order (log time, ties in file order, as
+//! [`EventReader`](crate::EventReader) yields events): a pose logged before chunk `i+1`'s
+//! message ends window `i` and starts window `i+1`, even when both carry the same log
+//! time, as happens when a logger stamps messages with simulation time (which does not
+//! advance while the policy decodes). This is how a run-time gate fed
+//! `observe()`/`close_window()` sees the episode, and how `adp-cli replay` cuts it.
 
 use crate::event::{Action, ChunkEvent, Event, PoseEvent};
 
@@ -184,18 +188,7 @@ impl Windower {
     }
 
     fn chunk(&mut self, c: ChunkEvent) -> Option<Window> {
-        let t = c.log_time;
-        let closed = self.open.take().map(|mut w| {
-            // Step poses at or after this chunk are not "before" it.
-            let keep = w.poses.len()
-                - w.poses[usize::from(w.has_start)..]
-                    .iter()
-                    .rev()
-                    .take_while(|p| p.log_time >= t)
-                    .count();
-            w.poses.truncate(keep);
-            self.window(w, true)
-        });
+        let closed = self.open.take().map(|w| self.window(w, true));
         let mut poses = Vec::with_capacity(c.actions.len() + 2);
         let has_start = match self.last_pose {
             Some(p) => {
@@ -215,15 +208,7 @@ impl Windower {
     fn chunk_pose(&mut self, p: PoseEvent) {
         self.last_pose = Some(p);
         if let Some(w) = &mut self.open {
-            let no_steps = w.poses.len() == usize::from(w.has_start);
-            if no_steps && p.log_time <= w.chunk.log_time {
-                // Still at or before the chunk: a later start pose.
-                w.poses.clear();
-                w.poses.push(p);
-                w.has_start = true;
-            } else {
-                w.poses.push(p);
-            }
+            w.poses.push(p);
         }
     }
 

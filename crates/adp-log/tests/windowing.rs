@@ -111,8 +111,9 @@ fn a_window_with_too_few_poses_still_closes_when_the_next_chunk_comes() {
 }
 
 #[test]
-fn a_pose_at_the_chunks_log_time_starts_the_new_window() {
-    // Before the chunk in file order ...
+fn a_pose_at_the_chunks_log_time_belongs_where_the_log_order_puts_it() {
+    // Logged before the chunk (simulation-time stamps): the last pose of window 1 and the
+    // start of window 2 ...
     let w = cut(
         vec![
             pose(0, 0.0),
@@ -126,9 +127,9 @@ fn a_pose_at_the_chunks_log_time_starts_the_new_window() {
         ],
         Windowing::ByChunks,
     );
-    assert_eq!(xs(&w[0]), [0.0, 2.0, 3.0]);
+    assert_eq!(xs(&w[0]), [0.0, 2.0, 3.0, 4.0]);
     assert_eq!(xs(&w[1]), [4.0, 5.0, 6.0]);
-    // ... and after it.
+    // ... and logged after it: a step of window 2.
     let w = cut(
         vec![
             pose(0, 0.0),
@@ -143,7 +144,7 @@ fn a_pose_at_the_chunks_log_time_starts_the_new_window() {
         Windowing::ByChunks,
     );
     assert_eq!(xs(&w[0]), [0.0, 2.0, 3.0]);
-    assert_eq!(xs(&w[1]), [4.0, 5.0, 6.0]);
+    assert_eq!(xs(&w[1]), [3.0, 4.0, 5.0, 6.0]);
 }
 
 #[test]
