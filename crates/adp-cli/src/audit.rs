@@ -259,6 +259,14 @@ impl<T> Default for Pending<T> {
 }
 
 impl<T> Pending<T> {
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    fn pop_oldest(&mut self) -> Option<T> {
+        self.0.pop_front().map(|(_, t)| t)
+    }
+
     fn take(&mut self, window: u64) -> Option<T> {
         let i = self.0.binary_search_by_key(&window, |(w, _)| *w).ok()?;
         self.0.remove(i).map(|(_, t)| t)
@@ -294,6 +302,10 @@ pub struct Audit {
 impl Audit {
     /// Mismatches kept in the report (the count goes on).
     pub const KEEP: usize = 10_000;
+
+    /// Unmatched replayed decisions held while waiting for their logged counterparts; past
+    /// this many, the oldest is settled as if the log had ended (memory stays bounded).
+    pub const PENDING: usize = 1 << 16;
 
     /// An audit with a δ tolerance.
     pub fn new(tolerance: Tolerance) -> Self {
@@ -346,6 +358,29 @@ impl Audit {
             Some(l) => self.compare(l, r),
             None => self.replayed.put(r.window, r),
         }
+        // Bounded memory on long logs that log no decisions (or log them very late): the
+        // oldest unmatched replayed decision is settled now, as `finish` would settle it.
+        if self.replayed.len() > Self::PENDING {
+            if let Some(r) = self.replayed.pop_oldest() {
+                self.settle_replayed(r);
+            }
+        }
+    }
+
+    fn settle_replayed(&mut self, r: Replayed) {
+        if r.window > self.max_logged {
+            self.report.unlogged_tail += 1;
+            return;
+        }
+        self.push(Mismatch {
+            window: r.window,
+            kind: Kind::MissingInLog,
+            state: false,
+            reason: false,
+            delta: false,
+            logged: None,
+            replayed: Some(r),
+        });
     }
 
     /// Marks a window as logged; false when it already was.
@@ -414,19 +449,7 @@ impl Audit {
             });
         }
         for (_, r) in std::mem::take(&mut self.replayed).0 {
-            if r.window > self.max_logged {
-                self.report.unlogged_tail += 1;
-                continue;
-            }
-            self.push(Mismatch {
-                window: r.window,
-                kind: Kind::MissingInLog,
-                state: false,
-                reason: false,
-                delta: false,
-                logged: None,
-                replayed: Some(r),
-            });
+            self.settle_replayed(r);
         }
         self.report.mismatches.sort_by_key(|m| m.window);
         self.report
@@ -456,6 +479,19 @@ mod tests {
             delta,
             thresholds: Thresholds::default(),
         }
+    }
+
+    #[test]
+    fn a_log_without_decisions_holds_bounded_memory() {
+        let mut a = Audit::new(Tolerance::default());
+        let n = Audit::PENDING as u64 + 100;
+        for w in 2..2 + n {
+            a.replayed(replayed(w, State::Full, Reason::Below, Some(0.1)));
+            assert!(a.replayed.len() <= Audit::PENDING);
+        }
+        let r = a.finish(false);
+        assert!(r.agrees(), "{r:?}");
+        assert_eq!((r.compared, r.unlogged_tail), (0, n));
     }
 
     #[test]
