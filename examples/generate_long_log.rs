@@ -13,7 +13,9 @@ use adp::synthetic::pick_and_place;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let out = args.next().ok_or("usage: generate_long_log OUT.mcap [MEGABYTES]")?;
+    let out = args
+        .next()
+        .ok_or("usage: generate_long_log OUT.mcap [MEGABYTES]")?;
     let megabytes: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(3000);
     let started = Instant::now();
     let mut writer = EpisodeWriter::create(&out)?;

@@ -15,14 +15,13 @@ use adp_log::{Event, EventReader, ReadOptions, Windower, Windowing};
 /// single override of each known key. Errors are fine; panics are not.
 pub fn config(data: &[u8]) {
     let text = String::from_utf8_lossy(data);
-    for parsed in [Config::from_toml_str(&text), Config::from_json_str(&text)] {
-        if let Ok(config) = parsed {
-            // Whatever parses must build a gate.
-            assert!(
-                Gate::new(config.gate).is_ok(),
-                "a parsed config must be valid"
-            );
-        }
+    let parsed = [Config::from_toml_str(&text), Config::from_json_str(&text)];
+    for config in parsed.into_iter().flatten() {
+        // Whatever parses must build a gate.
+        assert!(
+            Gate::new(config.gate).is_ok(),
+            "a parsed config must be valid"
+        );
     }
     if let Ok(value) = serde_json::from_str::<serde_json::Value>(&text) {
         for key in GateConfig::keys() {

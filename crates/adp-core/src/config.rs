@@ -385,17 +385,18 @@ impl Config {
         let value: Value =
             serde_json::from_str(text).map_err(|e| Error::Config(format!("invalid JSON: {e}")))?;
         match value {
-            Value::Object(map) => {
-                if map
-                    .keys()
-                    .any(|k| REFERENCE_KEYS.contains(&k.as_str()) || k == "L_eff")
-                {
-                    Config::from_reference(&map)
-                } else {
-                    Config::from_map(map)
-                }
-            }
+            Value::Object(map) => Config::from_json_map(map),
             _ => Err(Error::Config("expected a JSON object".into())),
+        }
+    }
+
+    /// A parsed JSON object: the reference's format when [`is_reference`] says so, else
+    /// the project's.
+    pub fn from_json_map(map: Map<String, Value>) -> Result<Self> {
+        if is_reference(&map) {
+            Config::from_reference(&map)
+        } else {
+            Config::from_map(map)
         }
     }
 
@@ -534,6 +535,15 @@ impl Config {
                     key,
                     "accepted; the reference never uses it (no effect)".into(),
                 ),
+                other if other == "preset" || GateConfig::keys().iter().any(|k| k == other) => {
+                    note(
+                        &mut notes,
+                        key,
+                        "a key of the project's format in a reference config: not read (no \
+                         effect); use one format per file"
+                            .into(),
+                    )
+                }
                 _ => note(
                     &mut notes,
                     key,
@@ -549,6 +559,18 @@ impl Config {
             notes,
         })
     }
+}
+
+/// Whether a JSON object is the reference implementation's config: it holds a key only
+/// the reference's format has, or `initial_state` (a key of both formats) as the
+/// reference writes it, `0`/`1`/a bool, where the project's format says
+/// `"full"`/`"pruned"`.
+pub fn is_reference(map: &Map<String, Value>) -> bool {
+    map.iter().any(|(k, v)| {
+        let reference_only =
+            k != "initial_state" && (REFERENCE_KEYS.contains(&k.as_str()) || k == "L_eff");
+        reference_only || (k == "initial_state" && !v.is_string())
+    })
 }
 
 fn validate_selector(s: &SelectorSettings) -> Result<()> {

@@ -641,6 +641,30 @@ fn config_files_toml_json_and_reference() {
 }
 
 #[test]
+fn initial_state_alone_does_not_make_a_reference_config() {
+    // A dump of the project's own config (it has `initial_state` too) reads back as itself.
+    let mut own = GateConfig::preset("paper").unwrap();
+    own.initial_state = P;
+    let json = serde_json::to_string(&own).unwrap();
+    let back = Config::from_json_str(&json).unwrap();
+    assert_eq!(back.gate, own);
+    assert!(back.notes.is_empty());
+    let c = Config::from_json_str(r#"{"initial_state": "pruned", "tau": 5}"#).unwrap();
+    assert_eq!((c.gate.initial_state, c.gate.tau), (P, 5));
+    // The reference writes it as a number.
+    let r = Config::from_json_str(r#"{"initial_state": 1}"#).unwrap();
+    assert_eq!((r.gate.rule, r.gate.initial_state), (RuleKind::Ema, P));
+    // Project keys inside a reference config are reported, not applied.
+    let mixed = Config::from_json_str(r#"{"decision_method": "adjacent", "tau": 5}"#).unwrap();
+    assert_eq!(mixed.gate.tau, 3);
+    assert!(
+        mixed.notes[0].message.contains("project's format"),
+        "{:?}",
+        mixed.notes
+    );
+}
+
+#[test]
 fn overrides_one_key_at_a_time() {
     let mut c = GateConfig::preset("official").unwrap();
     c.set("rule", serde_json::json!("mean")).unwrap();

@@ -2,7 +2,7 @@
 
 use std::sync::{Mutex, MutexGuard};
 
-use adp_core::config::{Config, GateConfig, Note, REFERENCE_KEYS, SelectorSettings};
+use adp_core::config::{Config, GateConfig, Note, SelectorSettings};
 use adp_core::kinematics::Pose;
 use adp_core::{Decision, Gate, Reason, State, Thresholds};
 use pyo3::prelude::*;
@@ -77,11 +77,7 @@ impl PyGate {
 fn config_from_object(obj: &Bound<'_, PyAny>) -> PyResult<Config> {
     if let Ok(dict) = obj.cast::<PyDict>() {
         let map = convert::dict_to_json(dict, "config")?;
-        return core(if is_reference(&map) {
-            Config::from_reference(&map)
-        } else {
-            Config::from_map(map)
-        });
+        return core(Config::from_json_map(map));
     }
     let os = obj.py().import("os")?;
     let path = os.call_method1("fspath", (obj,)).map_err(|_| {
@@ -97,18 +93,6 @@ fn config_from_object(obj: &Bound<'_, PyAny>) -> PyResult<Config> {
         errors::input_type("config", "a bytes path is not supported; pass a str path")
     })?;
     core(Config::from_path(path))
-}
-
-/// Whether a dict is the reference implementation's config: it holds a key only the
-/// reference's format has, or `initial_state` (a key of both formats) as the reference
-/// writes it, `0`/`1`/a bool, where the project's format says `"full"`/`"pruned"`.
-fn is_reference(map: &serde_json::Map<String, Value>) -> bool {
-    let project = GateConfig::keys();
-    map.iter().any(|(k, v)| {
-        let reference_only = (REFERENCE_KEYS.contains(&k.as_str()) || k == "L_eff")
-            && !project.iter().any(|p| p == k);
-        reference_only || (k == "initial_state" && !v.is_string())
-    })
 }
 
 fn history_limit(limit: Option<usize>) -> usize {
