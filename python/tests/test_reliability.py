@@ -63,7 +63,8 @@ def test_soak_of_garbage_windows_keeps_memory_flat() -> None:
                         if not ok:
                             assert (d.state, d.reason, d.delta) == ("full", "invalid_input", None)
                         elif d.delta is not None:
-                            assert np.isfinite(d.delta) and d.delta >= 0.0
+                            assert np.isfinite(d.delta)
+                            assert d.delta >= 0.0
 
         run(10)  # warm: the history fills to its limit, buffers reach their size
         before = rss_kib()
@@ -96,7 +97,7 @@ def test_many_threads_scoring_at_once() -> None:
                 np.testing.assert_array_equal(keep, expected_keep[j])
                 hidden = adp.score_hidden(text, vision[j], w_q, w_k, heads, kv)
                 np.testing.assert_allclose(hidden, expected[j], rtol=1e-5, atol=1e-6)
-        except BaseException as e:  # noqa: BLE001 - reported below
+        except BaseException as e:
             errors.append(e)
 
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(8)]
