@@ -1,0 +1,152 @@
+//! The corruption suite: a valid log with run-time decisions, damaged as logs get damaged
+//! (bytes flipped, a chunk cut out, the summary section removed), replayed end to end.
+//! Never a panic or a hang; a damaged file replays what is intact (exit 3, or 1 when the
+//! damage hides logged decisions from the audit) and says at which byte the data ended,
+//! or exits 2 with a one-line reason. Cuts at many offsets are in `robustness.rs`.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use adp_core::GateConfig;
+use common::*;
+
+const MAGIC: usize = 8;
+const OP_CHUNK: u8 = 0x06;
+const OP_MESSAGE_INDEX: u8 = 0x07;
+const OP_DATA_END: u8 = 0x0F;
+
+/// `(opcode, start, end)` of each top-level record after the magic.
+fn records(bytes: &[u8]) -> Vec<(u8, usize, usize)> {
+    let mut out = Vec::new();
+    let mut at = MAGIC;
+    while at + 9 <= bytes.len() {
+        let op = bytes[at];
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        let end = at + 9 + len;
+        if end > bytes.len() {
+            break;
+        }
+        out.push((op, at, end));
+        at = end;
+        if op == 0x02 {
+            break; // footer
+        }
+    }
+    out
+}
+
+fn valid_log() -> (Vec<u8>, usize) {
+    let e = episode(21, 40, 8);
+    let decisions = observed_decisions(&e, GateConfig::preset("official").unwrap());
+    let opts = JsonLog {
+        decisions: decisions.iter().map(logged).collect(),
+        chunk_size: Some(4096),
+        ..JsonLog::default()
+    };
+    (json_log(&e, &opts), decisions.len())
+}
+
+fn replay(dir: &TempDir, name: &str, bytes: &[u8]) -> Run {
+    let f = dir.file(name, bytes);
+    run(["replay", f.to_str().unwrap(), "--json"])
+}
+
+fn decisions(r: &Run) -> Vec<serde_json::Value> {
+    json_lines(&r.stdout)
+}
+
+#[test]
+fn flipped_bytes_never_panic_and_keep_what_is_intact() {
+    let (bytes, n) = valid_log();
+    let dir = TempDir::new("flips");
+    let whole = replay(&dir, "whole.mcap", &bytes);
+    assert_eq!(whole.code, 0, "{}", whole.stderr);
+    let whole = decisions(&whole);
+    assert_eq!(whole.len(), n);
+    let mut rng = Rng::new(99);
+    let mut codes = [0usize; 4];
+    for i in 0..120 {
+        let mut damaged = bytes.clone();
+        let at =
+            MAGIC + (rng.next() * (bytes.len() - MAGIC) as f64) as usize % (bytes.len() - MAGIC);
+        damaged[at] ^= 1 << (i % 8);
+        let r = replay(&dir, "flipped.mcap", &damaged);
+        assert!(
+            matches!(r.code, 0..=3),
+            "flip at {at}: exit {}\n{}",
+            r.code,
+            r.stderr
+        );
+        codes[r.code as usize] += 1;
+        match r.code {
+            2 => assert!(
+                r.stderr.starts_with("Error: "),
+                "flip at {at}: {}",
+                r.stderr
+            ),
+            3 => assert!(r.stderr.contains("byte"), "flip at {at}: {}", r.stderr),
+            _ => {}
+        }
+        // A flip the CRC catches drops its chunk (exit 1 or 3); one in a part replay does
+        // not read (the summary, a message index) changes nothing, and the run exits 0
+        // with the intact run's decisions exactly.
+        if r.code == 0 {
+            assert_eq!(decisions(&r), whole, "flip at {at}");
+        } else {
+            assert!(decisions(&r).len() <= n, "flip at {at}");
+        }
+    }
+    eprintln!("exit codes over 120 flips: {codes:?}");
+}
+
+#[test]
+fn a_chunk_cut_out_is_skipped_and_the_audit_says_so() {
+    let (bytes, n) = valid_log();
+    let recs = records(&bytes);
+    let chunks: Vec<_> = recs.iter().filter(|r| r.0 == OP_CHUNK).collect();
+    assert!(chunks.len() >= 6, "{} chunks", chunks.len());
+    let (_, start, end) = *chunks[chunks.len() / 2];
+    // Cut the chunk and the message indexes that follow it.
+    let mut cut_end = end;
+    for r in recs.iter().filter(|r| r.1 >= end) {
+        if r.0 != OP_MESSAGE_INDEX {
+            break;
+        }
+        cut_end = r.2;
+    }
+    let mut damaged = bytes[..start].to_vec();
+    damaged.extend_from_slice(&bytes[cut_end..]);
+    let dir = TempDir::new("cut-chunk");
+    let r = replay(&dir, "cut.mcap", &damaged);
+    // The poses and decisions of the cut chunk are gone: windows are missing from the
+    // replay, so the audit reports the gap (1) or the file reads as damaged (3).
+    assert!(matches!(r.code, 1 | 3), "exit {}: {}", r.code, r.stderr);
+    let got = decisions(&r);
+    assert!(!got.is_empty() && got.len() < n, "{} of {n}", got.len());
+}
+
+#[test]
+fn a_log_without_its_summary_replays_every_window() {
+    let (bytes, n) = valid_log();
+    let recs = records(&bytes);
+    let data_end = recs
+        .iter()
+        .find(|r| r.0 == OP_DATA_END)
+        .expect("a DataEnd record");
+    let dir = TempDir::new("no-summary");
+    // Everything up to and including DataEnd: no summary, no footer, no closing magic.
+    let r = replay(&dir, "no-summary.mcap", &bytes[..data_end.2]);
+    assert!(matches!(r.code, 0 | 3), "exit {}: {}", r.code, r.stderr);
+    assert_eq!(decisions(&r).len(), n, "{}", r.stderr);
+    assert!(r.stderr.contains("all agree"), "{}", r.stderr);
+    // Up to the last chunk's message indexes only (a recorder that died before DataEnd).
+    let last_data = recs
+        .iter()
+        .filter(|r| r.0 == OP_CHUNK || r.0 == OP_MESSAGE_INDEX)
+        .last()
+        .unwrap();
+    let r = replay(&dir, "unfinished.mcap", &bytes[..last_data.2]);
+    assert_eq!(r.code, 3, "{}", r.stderr);
+    assert_eq!(decisions(&r).len(), n, "{}", r.stderr);
+    assert!(r.stderr.contains("byte"), "{}", r.stderr);
+}
