@@ -142,8 +142,8 @@ fn a_log_without_its_summary_replays_every_window() {
     // Up to the last chunk's message indexes only (a recorder that died before DataEnd).
     let last_data = recs
         .iter()
-        .filter(|r| r.0 == OP_CHUNK || r.0 == OP_MESSAGE_INDEX)
-        .last()
+        .rev()
+        .find(|r| r.0 == OP_CHUNK || r.0 == OP_MESSAGE_INDEX)
         .unwrap();
     let r = replay(&dir, "unfinished.mcap", &bytes[..last_data.2]);
     assert_eq!(r.code, 3, "{}", r.stderr);
