@@ -35,3 +35,16 @@ def test_doc_snippets_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     out = capsys.readouterr().out
     assert "unknown key" in out
     assert "bytes" in out
+
+
+README = DOC.parents[1] / "README.md"
+
+
+def test_readme_python_snippets_run(capsys: pytest.CaptureFixture[str]) -> None:
+    blocks = [code for _, code in BLOCK.findall(README.read_text())]
+    assert blocks, "the README shows Python usage"
+    namespace: dict[str, object] = {"__name__": "readme"}
+    for i, code in enumerate(blocks):
+        exec(compile(code, f"README.md, snippet {i + 1}", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "insufficient_history" in out
