@@ -17,10 +17,12 @@
 #![allow(clippy::unwrap_used)] // benchmark set-up on fixed inputs
 
 use std::collections::BTreeMap;
+mod common;
+
 use std::hint::black_box;
 use std::io::Cursor;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use adp::log::{EpisodeWriter, WriterOptions};
 use adp_cli::engine::{Engine, Input, Mode};
@@ -278,29 +280,8 @@ fn bench(c: &mut Criterion) {
 
 /// Times `op` and `floor` in alternation for `rounds` rounds; prints the medians, the
 /// replay's windows per second and the median of the per-round ratios as one table row.
-fn paired<A, B>(
-    name: &str,
-    rounds: usize,
-    mut op: impl FnMut() -> A,
-    mut floor: impl FnMut() -> B,
-) {
-    let (mut ops, mut floors, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..rounds {
-        let start = Instant::now();
-        black_box(op());
-        let t_op = start.elapsed().as_secs_f64();
-        let start = Instant::now();
-        black_box(floor());
-        let t_floor = start.elapsed().as_secs_f64();
-        ops.push(t_op);
-        floors.push(t_floor);
-        ratios.push(t_op / t_floor);
-    }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let (op, floor, ratio) = (median(&mut ops), median(&mut floors), median(&mut ratios));
+fn paired<A, B>(name: &str, rounds: usize, op: impl FnMut() -> A, floor: impl FnMut() -> B) {
+    let common::Paired { op, floor, ratio } = common::paired(rounds, op, floor);
     let rate = |t: f64| {
         let w = WINDOWS as f64 / t;
         if w >= 1e6 {

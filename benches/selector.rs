@@ -25,8 +25,10 @@
 //! and reports the median of the per-round ratios: on a shared machine, load from other
 //! processes then hits both sides of a ratio alike.
 
+mod common;
+
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use adp::core::score::{Heads, LayerWeights, Query, naive, score_projections, stream_sum};
 use adp::core::select::SelectConfig;
@@ -193,28 +195,8 @@ fn bench(c: &mut Criterion) {
 
 /// Times `op` and `floor` in alternation for `rounds` rounds; prints the medians and the
 /// median of the per-round ratios as one table row.
-fn paired<A, B>(
-    name: &str,
-    rounds: usize,
-    mut op: impl FnMut() -> A,
-    mut floor: impl FnMut() -> B,
-) {
-    let (mut ops, mut floors, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..rounds {
-        let start = Instant::now();
-        black_box(op());
-        let t_op = start.elapsed().as_secs_f64();
-        let start = Instant::now();
-        black_box(floor());
-        let t_floor = start.elapsed().as_secs_f64();
-        ops.push(t_op);
-        floors.push(t_floor);
-        ratios.push(t_op / t_floor);
-    }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
+fn paired<A, B>(name: &str, rounds: usize, op: impl FnMut() -> A, floor: impl FnMut() -> B) {
+    let common::Paired { op, floor, ratio } = common::paired(rounds, op, floor);
     let show = |seconds: f64| {
         if seconds >= 1e-3 {
             format!("{:.2} ms", seconds * 1e3)
@@ -222,7 +204,6 @@ fn paired<A, B>(
             format!("{:.1} µs", seconds * 1e6)
         }
     };
-    let (op, floor, ratio) = (median(&mut ops), median(&mut floors), median(&mut ratios));
     println!("| {name} | {} | {} | {ratio:.2} |", show(op), show(floor));
 }
 
