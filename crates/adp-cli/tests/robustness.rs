@@ -6,10 +6,10 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::io::Cursor;
 
 use adp_core::GateConfig;
+use adp_testkit::rebuild;
 use common::*;
 use serde_json::Value;
 
@@ -32,123 +32,6 @@ fn stored_conformance_files_exit_2_with_one_line() {
     eprintln!("{} stored conformance files", files.len());
 }
 
-fn field<'a>(record: &'a Value, name: &str) -> &'a Value {
-    record["fields"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|f| f[0] == name)
-        .map(|f| &f[1])
-        .unwrap_or(&Value::Null)
-}
-
-fn num(v: &Value) -> u64 {
-    v.as_str().unwrap().parse().unwrap()
-}
-
-fn text(v: &Value) -> String {
-    v.as_str().unwrap().to_string()
-}
-
-fn bytes(v: &Value) -> Vec<u8> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|b| b.as_str().unwrap().parse().unwrap())
-        .collect()
-}
-
-fn map(v: &Value) -> BTreeMap<String, String> {
-    v.as_object()
-        .unwrap()
-        .iter()
-        .map(|(k, v)| (k.clone(), text(v)))
-        .collect()
-}
-
-/// A conformance file rebuilt from its `.json` record list with the features its name
-/// lists (all but padding, which the writer does not make).
-fn rebuild(spec: &Value, name: &str) -> Vec<u8> {
-    let features: Vec<&str> = name.trim_end_matches(".json").split('-').skip(1).collect();
-    let has = |f: &str| features.contains(&f);
-    let mut w = mcap::WriteOptions::new()
-        .compression(None)
-        .profile("")
-        .library("")
-        .use_chunks(has("ch"))
-        .emit_statistics(has("st"))
-        .emit_summary_offsets(has("sum"))
-        .emit_summary_records(has("sum") || has("rch") || has("rsh"))
-        .repeat_channels(has("rch"))
-        .repeat_schemas(has("rsh"))
-        .emit_message_indexes(has("mx"))
-        .emit_attachment_indexes(has("ax"))
-        .emit_metadata_indexes(has("mdx"))
-        .emit_chunk_indexes(has("chx"))
-        .create(Cursor::new(Vec::new()))
-        .unwrap();
-    let mut schemas = BTreeMap::new();
-    let mut channels = BTreeMap::new();
-    for r in spec["records"].as_array().unwrap() {
-        match r["type"].as_str().unwrap() {
-            "Schema" => {
-                let id = w
-                    .add_schema(
-                        &text(field(r, "name")),
-                        &text(field(r, "encoding")),
-                        &bytes(field(r, "data")),
-                    )
-                    .unwrap();
-                schemas.insert(num(field(r, "id")), id);
-            }
-            "Channel" => {
-                let schema = match num(field(r, "schema_id")) {
-                    0 => 0,
-                    s => schemas[&s],
-                };
-                let id = w
-                    .add_channel(
-                        schema,
-                        &text(field(r, "topic")),
-                        &text(field(r, "message_encoding")),
-                        &map(field(r, "metadata")),
-                    )
-                    .unwrap();
-                channels.insert(num(field(r, "id")), id);
-            }
-            "Message" => w
-                .write_to_known_channel(
-                    &mcap::records::MessageHeader {
-                        channel_id: channels[&num(field(r, "channel_id"))],
-                        sequence: num(field(r, "sequence")) as u32,
-                        log_time: num(field(r, "log_time")),
-                        publish_time: num(field(r, "publish_time")),
-                    },
-                    &bytes(field(r, "data")),
-                )
-                .unwrap(),
-            "Metadata" => w
-                .write_metadata(&mcap::records::Metadata {
-                    name: text(field(r, "name")),
-                    metadata: map(field(r, "metadata")),
-                })
-                .unwrap(),
-            "Attachment" => w
-                .attach(&mcap::Attachment {
-                    log_time: num(field(r, "log_time")),
-                    create_time: num(field(r, "create_time")),
-                    name: text(field(r, "name")),
-                    media_type: text(field(r, "media_type")),
-                    data: bytes(field(r, "data")).into(),
-                })
-                .unwrap(),
-            _ => {}
-        }
-    }
-    w.finish().unwrap();
-    w.into_inner().into_inner()
-}
-
 #[test]
 fn rebuilt_conformance_files_exit_2_with_one_line() {
     let dir = TempDir::new("conformance");
@@ -161,7 +44,7 @@ fn rebuilt_conformance_files_exit_2_with_one_line() {
     for spec_path in &specs {
         let name = spec_path.file_name().unwrap().to_string_lossy().to_string();
         let spec: Value = serde_json::from_slice(&std::fs::read(spec_path).unwrap()).unwrap();
-        let file = dir.file(&name.replace(".json", ".mcap"), &rebuild(&spec, &name));
+        let file = dir.file(&name.replace(".json", ".mcap"), &rebuild(&spec));
         let r = run(["replay", file.to_str().unwrap()]);
         assert_one_line_reason(&r, &name);
         assert!(

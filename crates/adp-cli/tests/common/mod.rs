@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{Cursor, Read};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -15,12 +15,6 @@ use adp_log::{
     ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState,
     LoggedThresholds, WriterOptions,
 };
-
-/// The conformance files of the MCAP format, shared by the project (never copied).
-pub const CONFORMANCE: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/testdata/mcap-conformance"
-);
 
 /// A synthetic episode: chunks and the poses observed while executing them.
 #[derive(Debug, Clone)]
@@ -501,21 +495,5 @@ pub fn assert_line(line: &serde_json::Value, d: &Decision) {
 
 /// Every `.mcap` file under the conformance folder.
 pub fn conformance_files() -> Vec<PathBuf> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, out);
-            } else if p.extension().is_some_and(|x| x == "mcap") {
-                out.push(p);
-            }
-        }
-    }
-    let mut out = Vec::new();
-    walk(Path::new(CONFORMANCE), &mut out);
-    out.sort();
-    out
+    adp_testkit::conformance_files("mcap")
 }

@@ -1,0 +1,166 @@
+//! Test support shared by the workspace's test suites: the MCAP conformance files that
+//! live beside the repository (`../shared/testdata/mcap-conformance`), and their
+//! rebuilding from the record lists that come with them.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // test support
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+/// The conformance directory, beside the repository.
+pub fn conformance_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/testdata/mcap-conformance")
+}
+
+/// Every conformance file with extension `ext` (`"mcap"` or `"json"`), sorted.
+pub fn conformance_files(ext: &str) -> Vec<PathBuf> {
+    fn walk(dir: &Path, ext: &str, out: &mut Vec<PathBuf>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, ext, out);
+            } else if p.extension().is_some_and(|x| x == ext) {
+                out.push(p);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(&conformance_dir(), ext, &mut out);
+    out.sort();
+    out
+}
+
+fn field<'a>(record: &'a Value, name: &str) -> &'a Value {
+    record["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f[0] == name)
+        .map(|f| &f[1])
+        .unwrap_or(&Value::Null)
+}
+
+fn num(v: &Value) -> u64 {
+    v.as_str().unwrap().parse().unwrap()
+}
+
+fn text(v: &Value) -> String {
+    v.as_str().unwrap().to_string()
+}
+
+fn bytes(v: &Value) -> Vec<u8> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b.as_str().unwrap().parse().unwrap())
+        .collect()
+}
+
+fn map(v: &Value) -> BTreeMap<String, String> {
+    v.as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), text(v)))
+        .collect()
+}
+
+/// Rebuilds a conformance file from its `.json` record list with `mcap::Writer`, with the
+/// features its variant lists (all but `pad`, padding the writer does not make). The
+/// stored `.mcap` files may be Git LFS pointers; the rebuilt bytes are real MCAP.
+pub fn rebuild(spec: &Value) -> Vec<u8> {
+    let mut opts = mcap::WriteOptions::new()
+        .compression(None)
+        .profile("")
+        .library("")
+        .emit_summary_records(false)
+        .emit_summary_offsets(false)
+        .emit_statistics(false)
+        .emit_chunk_indexes(false)
+        .emit_attachment_indexes(false)
+        .emit_metadata_indexes(false)
+        .repeat_channels(false)
+        .repeat_schemas(false)
+        .use_chunks(false)
+        .emit_message_indexes(false);
+    for f in spec["meta"]["variant"]["features"].as_array().unwrap() {
+        opts = match f.as_str().unwrap() {
+            "ch" => opts.use_chunks(true),
+            "st" => opts.emit_statistics(true),
+            "sum" => opts.emit_summary_offsets(true),
+            "rch" => opts.repeat_channels(true),
+            "rsh" => opts.repeat_schemas(true),
+            "mx" => opts.emit_message_indexes(true),
+            "ax" => opts.emit_attachment_indexes(true),
+            "mdx" => opts.emit_metadata_indexes(true),
+            "chx" => opts.emit_chunk_indexes(true),
+            _ => opts, // "pad" (extra bytes in records) is not something the writer makes
+        };
+    }
+    let mut w = opts.create(Cursor::new(Vec::new())).unwrap();
+    let mut schemas = BTreeMap::new();
+    let mut channels = BTreeMap::new();
+    for r in spec["records"].as_array().unwrap() {
+        match r["type"].as_str().unwrap() {
+            "Schema" => {
+                let id = w
+                    .add_schema(
+                        &text(field(r, "name")),
+                        &text(field(r, "encoding")),
+                        &bytes(field(r, "data")),
+                    )
+                    .unwrap();
+                schemas.insert(num(field(r, "id")), id);
+            }
+            "Channel" => {
+                let schema = match num(field(r, "schema_id")) {
+                    0 => 0,
+                    s => schemas[&s],
+                };
+                let id = w
+                    .add_channel(
+                        schema,
+                        &text(field(r, "topic")),
+                        &text(field(r, "message_encoding")),
+                        &map(field(r, "metadata")),
+                    )
+                    .unwrap();
+                channels.insert(num(field(r, "id")), id);
+            }
+            "Message" => {
+                w.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channels[&num(field(r, "channel_id"))],
+                        sequence: num(field(r, "sequence")) as u32,
+                        log_time: num(field(r, "log_time")),
+                        publish_time: num(field(r, "publish_time")),
+                    },
+                    &bytes(field(r, "data")),
+                )
+                .unwrap();
+            }
+            "Metadata" => w
+                .write_metadata(&mcap::records::Metadata {
+                    name: text(field(r, "name")),
+                    metadata: map(field(r, "metadata")),
+                })
+                .unwrap(),
+            "Attachment" => w
+                .attach(&mcap::Attachment {
+                    log_time: num(field(r, "log_time")),
+                    create_time: num(field(r, "create_time")),
+                    name: text(field(r, "name")),
+                    media_type: text(field(r, "media_type")),
+                    data: bytes(field(r, "data")).into(),
+                })
+                .unwrap(),
+            _ => {} // indexes, statistics, summary, footer: written by the writer
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
