@@ -1,34 +1,14 @@
 //! The replay's hot loop (gate loop → audit → JSON or CSV line) allocates nothing per window
 //! once warm (a counting allocator).
-#![allow(unsafe_code)] // a GlobalAlloc implementation is unsafe by definition
 #![allow(clippy::unwrap_used)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use adp_cli::audit::{Audit, Logged, Replayed, Tolerance};
 use adp_cli::engine::{Engine, Input, Mode};
 use adp_cli::render::{csv, jsonl};
 use adp_core::Gate;
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;
 
 const OMEGA: usize = 8;
 
@@ -52,7 +32,7 @@ fn chunk(i: usize) -> [[f64; 7]; OMEGA] {
 
 /// Runs `windows` windows through engine, audit and writers; returns the allocations made.
 fn windows(engine: &mut Engine, audit: &mut Audit, from: usize, windows: usize) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = adp_testkit::alloc::allocations();
     let mut sink = std::io::sink();
     let mut p = [0.0f64; 3];
     for i in from..from + windows {
@@ -92,7 +72,7 @@ fn windows(engine: &mut Engine, audit: &mut Audit, from: usize, windows: usize) 
             csv::write_row(&mut sink, &r, None).unwrap();
         }
     }
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    adp_testkit::alloc::allocations() - before
 }
 
 #[test]

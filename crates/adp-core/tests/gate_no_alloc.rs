@@ -1,29 +1,9 @@
 //! The gate's hot path allocates nothing per window once warm (a counting allocator).
-#![allow(unsafe_code)] // a GlobalAlloc implementation is unsafe by definition
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use adp_core::Gate;
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;
 
 fn chunk(i: usize) -> Vec<f64> {
     (0..56)
@@ -46,11 +26,11 @@ fn windows_allocate_nothing_once_warm() {
             for c in &chunks[..16] {
                 g.step(c).unwrap();
             }
-            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            let before = adp_testkit::alloc::allocations();
             for c in &chunks[16..] {
                 g.step(c).unwrap();
             }
-            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            let after = adp_testkit::alloc::allocations();
             assert_eq!(
                 after - before,
                 0,
@@ -72,11 +52,11 @@ fn windows_allocate_nothing_once_warm() {
             for c in &chunks[..16] {
                 observe_window(&mut g, c);
             }
-            let before = ALLOCATIONS.load(Ordering::Relaxed);
+            let before = adp_testkit::alloc::allocations();
             for c in &chunks[16..] {
                 observe_window(&mut g, c);
             }
-            let after = ALLOCATIONS.load(Ordering::Relaxed);
+            let after = adp_testkit::alloc::allocations();
             assert_eq!(
                 after - before,
                 0,

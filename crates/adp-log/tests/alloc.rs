@@ -1,12 +1,8 @@
 //! CDR decoding allocates nothing per message once its buffers are warm, and reading a
 //! pose log allocates a bounded amount whatever its length (a counting allocator).
-#![allow(unsafe_code)] // a GlobalAlloc implementation is unsafe by definition
 #![allow(clippy::unwrap_used)]
 
 mod common;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use adp_log::cdr::{CdrPlan, CdrValues};
 use adp_log::path::FieldPath;
@@ -14,35 +10,14 @@ use adp_log::ros2msg::MessageDefinition;
 use adp_log::{Event, EventReader, ReadOptions};
 use common::{build_mcap, channel, message};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same layout contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `alloc` above with this layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;
 
 /// Tests run on parallel threads: each holds this while counting.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn allocations() -> usize {
-    ALLOCATIONS.load(Ordering::Relaxed)
+    adp_testkit::alloc::allocations()
 }
 
 #[test]

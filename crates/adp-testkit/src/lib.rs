@@ -1,6 +1,6 @@
 //! Test support shared by the workspace's test suites: the MCAP conformance files that
-//! live beside the repository (`../shared/testdata/mcap-conformance`), and their
-//! rebuilding from the record lists that come with them.
+//! live beside the repository (`../shared/testdata/mcap-conformance`), their rebuilding
+//! from the record lists that come with them, and a counting allocator ([`alloc`]).
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // test support
 
 use std::collections::BTreeMap;
@@ -8,6 +8,8 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 
 use serde_json::Value;
+
+pub mod alloc;
 
 /// The conformance directory, beside the repository.
 pub fn conformance_dir() -> PathBuf {
