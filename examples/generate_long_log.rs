@@ -3,12 +3,13 @@
 //! of chunks and poses, no decisions), until the file reaches the requested size.
 //!
 //! ```text
-//! cargo run --release --example generate_long_log -- OUT.mcap 3000   # ≈ 3000 MB
+//! cargo run --release --example generate_long_log -- OUT.mcap 3000        # ≈ 3000 MB, zstd
+//! cargo run --release --example generate_long_log -- OUT.mcap 3000 lz4    # lz4 chunks
 //! ```
 
 use std::time::Instant;
 
-use adp::log::EpisodeWriter;
+use adp::log::{ChunkCompression, EpisodeWriter, WriterOptions};
 use adp::synthetic::pick_and_place;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -17,8 +18,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .next()
         .ok_or("usage: generate_long_log OUT.mcap [MEGABYTES]")?;
     let megabytes: u64 = args.next().map(|s| s.parse()).transpose()?.unwrap_or(3000);
+    let compression = match args.next().as_deref() {
+        None | Some("zstd") => ChunkCompression::Zstd,
+        Some("lz4") => ChunkCompression::Lz4,
+        Some("none") => ChunkCompression::None,
+        Some(other) => return Err(format!("compression: zstd, lz4 or none, not {other:?}").into()),
+    };
     let started = Instant::now();
-    let mut writer = EpisodeWriter::create(&out)?;
+    let options = WriterOptions {
+        compression,
+        ..WriterOptions::default()
+    };
+    let mut writer = EpisodeWriter::create_with(&out, options)?;
     let mut t = 0u64;
     let mut windows = 0u64;
     let mut offset = [0.0f64; 3];
