@@ -387,6 +387,20 @@ impl Sink for EventSink {
             }
         };
         let index = self.channels.len();
+        // Decisions that `copy_with_decisions` added (a replay's, not the robot's) are never
+        // audited against unless named: a copy holds both, whatever their order.
+        let binding = match binding {
+            Binding::Bound(Role::Decisions, _)
+                if c.topic == crate::format::REPLAY_DECISION_TOPIC
+                    && self.overrides.topics[Role::Decisions.index()].is_none() =>
+            {
+                Binding::Unknown(format!(
+                    "decisions added by a replay ({}); name the topic to read them",
+                    c.topic
+                ))
+            }
+            other => other,
+        };
         let (usage, binding) = match binding {
             Binding::Bound(role, d) => match self.roles[role.index()] {
                 None => {

@@ -326,3 +326,68 @@ fn copy_of_a_cut_log_is_a_whole_file() {
     assert!(report.ending.unwrap().is_complete());
     assert_eq!(again, events);
 }
+
+/// Decisions a replay added (`/adp/replay/decision`, as `copy_with_decisions` writes them)
+/// are not the robot's: discovery binds `/adp/decision` whatever the channels' order, and
+/// reads the replay's only when its topic is named.
+#[test]
+fn replayed_decisions_are_not_audited_unless_named() {
+    let decision = |window: u64, state: &str| {
+        format!(
+            r#"{{"window": {window}, "closed_window": {}, "state": "{state}", "reason": "above", "delta": 0.1, "thresholds": {{"mean": null, "ema": null, "max": 0.1, "min": 0.0}}}}"#,
+            window - 1
+        )
+    };
+    let bytes = build_mcap(None, None, |w| {
+        let replayed = channel(
+            w,
+            "/adp/replay/decision",
+            "adp.GateDecision",
+            "jsonschema",
+            "{}",
+            "json",
+        );
+        let logged = channel(
+            w,
+            "/adp/decision",
+            "adp.GateDecision",
+            "jsonschema",
+            "{}",
+            "json",
+        );
+        message(w, replayed, 10, decision(2, "full").as_bytes());
+        message(w, logged, 11, decision(2, "pruned").as_bytes());
+    });
+    let states = |options: &ReadOptions| -> Vec<LoggedState> {
+        EventReader::new(bytes.as_slice(), options)
+            .unwrap()
+            .filter_map(|e| match e {
+                Event::Decision(d) => Some(d.decision.state),
+                _ => None,
+            })
+            .collect()
+    };
+    assert_eq!(states(&ReadOptions::default()), vec![LoggedState::Pruned]);
+    let named = ReadOptions {
+        decision_topic: Some("/adp/replay/decision".into()),
+        ..ReadOptions::default()
+    };
+    assert_eq!(states(&named), vec![LoggedState::Full]);
+    // Alone, the replay's channel is reported as not used, with the reason.
+    let only = build_mcap(None, None, |w| {
+        let replayed = channel(
+            w,
+            "/adp/replay/decision",
+            "adp.GateDecision",
+            "jsonschema",
+            "{}",
+            "json",
+        );
+        message(w, replayed, 10, decision(2, "full").as_bytes());
+    });
+    let report = adp_log::inspect_reader(only.as_slice(), &ReadOptions::default()).unwrap();
+    match &report.channels[0].usage {
+        ChannelUse::NotUsed(why) => assert!(why.contains("added by a replay"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+}
