@@ -240,46 +240,6 @@ impl Cdr {
     }
 }
 
-/// `std_msgs/msg/Float64MultiArray` as ROS 2's MCAP writer stores its definition.
-pub const FLOAT64_MULTI_ARRAY: &str = "\
-MultiArrayLayout  layout
-float64[]         data
-================================================================================
-MSG: std_msgs/MultiArrayLayout
-MultiArrayDimension[] dim
-uint32 data_offset
-================================================================================
-MSG: std_msgs/MultiArrayDimension
-string label
-uint32 size
-uint32 stride
-";
-
-/// `geometry_msgs/msg/PoseStamped`.
-pub const POSE_STAMPED: &str = "\
-std_msgs/Header header
-Pose pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: geometry_msgs/Pose
-Point position
-Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-";
-
 /// A chunk as a `Float64MultiArray` with an `ω × 7` layout.
 pub fn cdr_chunk(actions: &[[f64; 7]]) -> Vec<u8> {
     let mut c = Cdr::new();
@@ -327,14 +287,14 @@ pub fn cdr_log(e: &Episode) -> Vec<u8> {
         .add_schema(
             "std_msgs/msg/Float64MultiArray",
             "ros2msg",
-            FLOAT64_MULTI_ARRAY.as_bytes(),
+            adp_testkit::ros2::multiarray_definition("float64").as_bytes(),
         )
         .unwrap();
     let s_pose = w
         .add_schema(
             "geometry_msgs/msg/PoseStamped",
             "ros2msg",
-            POSE_STAMPED.as_bytes(),
+            adp_testkit::ros2::pose_stamped_definition().as_bytes(),
         )
         .unwrap();
     let none = BTreeMap::new();
