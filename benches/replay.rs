@@ -336,14 +336,5 @@ fn logs() -> [(&'static str, Arc<[u8]>); 3] {
 criterion_group!(benches, bench);
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
-    let testing = args.iter().any(|a| a == "--test" || a == "--list");
-    if !filters.iter().any(|f| f.as_str() == "paired") {
-        benches();
-        Criterion::default().configure_from_args().final_summary();
-    }
-    if !testing && (filters.is_empty() || filters.iter().any(|f| f.as_str() == "paired")) {
-        paired_table();
-    }
+    common::main(benches, paired_table);
 }

@@ -42,3 +42,22 @@ pub fn paired<A, B>(
         ratio: median(&mut ratios),
     }
 }
+
+/// A bench binary's `main`: the criterion groups, then the paired table, which runs alone
+/// with the filter `paired` (`cargo bench --bench NAME -- paired`) and is skipped by
+/// `cargo test --benches` and `--list`.
+pub fn main(criterion_groups: fn(), paired_table: fn()) {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let filters: Vec<&String> = args.iter().filter(|a| !a.starts_with('-')).collect();
+    let testing = args.iter().any(|a| a == "--test" || a == "--list");
+    let paired_only = filters.iter().any(|f| f.as_str() == "paired");
+    if !paired_only {
+        criterion_groups();
+        criterion::Criterion::default()
+            .configure_from_args()
+            .final_summary();
+    }
+    if !testing && (filters.is_empty() || paired_only) {
+        paired_table();
+    }
+}
