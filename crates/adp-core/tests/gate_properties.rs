@@ -3,10 +3,10 @@
 //! and decisions invariant to scaling every translation.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
+use adp_core::Gate;
 use adp_core::config::GateConfig;
 use adp_core::kinematics::{EulerOrder, Frame, Kinematics, Pose, RotationParam};
 use adp_core::motion::{Distance, Motion};
-use adp_core::{Gate, State};
 use proptest::prelude::*;
 
 type M4 = [[f64; 4]; 4];
@@ -236,7 +236,6 @@ proptest! {
         let mut p = [0.0; 3];
         a.observe(p, None).unwrap();
         b.observe(p, None).unwrap();
-        let mut states = Vec::new();
         for (i, s) in steps.iter().enumerate() {
             for j in 0..3 { p[j] += s[j]; }
             a.observe(p, None).unwrap();
@@ -244,9 +243,9 @@ proptest! {
             if i % 8 == 7 {
                 let (da, db) = (a.close_window(), b.close_window());
                 prop_assert_eq!(da.state, db.state);
-                states.push(da.state);
+                prop_assert_eq!(da.reason, db.reason);
+                prop_assert_eq!(da.delta.map(|d| d * scale), db.delta);
             }
         }
-        prop_assert!(states.iter().all(|s| matches!(s, State::Full | State::Pruned)));
     }
 }
