@@ -124,6 +124,27 @@ impl Layer {
             .collect();
         projection_scores_f64(&q, &k, self.heads)
     }
+
+    /// The same sum with every product `|q_j·k_j|` taken absolute: the size of the terms
+    /// whose cancellation a float path cannot escape (its rounding error scales with it).
+    fn magnitudes_f64(&self, text: &[f32], vision: &[f32]) -> Vec<f64> {
+        let d = self.hidden;
+        let abs = |x: &[f32], w: &[f32], b: Option<&[f32]>, out: usize| -> Vec<f64> {
+            self.project_f64(x, w, b, out)
+                .into_iter()
+                .map(f64::abs)
+                .collect()
+        };
+        let q: Vec<Vec<f64>> = text
+            .chunks(d)
+            .map(|x| abs(x, &self.w_q, self.b_q.as_deref(), self.heads.q_dim()))
+            .collect();
+        let k: Vec<Vec<f64>> = vision
+            .chunks(d)
+            .map(|x| abs(x, &self.w_k, self.b_k.as_deref(), self.heads.kv_dim()))
+            .collect();
+        projection_scores_f64(&q, &k, self.heads)
+    }
 }
 
 fn projection_scores_f64(q: &[Vec<f64>], k: &[Vec<f64>], heads: Heads) -> Vec<f64> {
@@ -142,6 +163,18 @@ fn projection_scores_f64(q: &[Vec<f64>], k: &[Vec<f64>], heads: Heads) -> Vec<f6
             total / (heads.heads * q.len()) as f64
         })
         .collect()
+}
+
+/// Largest `|a − b|` over the largest term magnitude `m` (see `Layer::magnitudes_f64`):
+/// the error measure of a sum whose exact value may cancel to nearly 0.
+fn cond_err(a: &[f32], b: &[f64], m: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let scale = m.iter().fold(0.0_f64, |s, &x| s.max(x.abs()));
+    a.iter()
+        .zip(b)
+        .map(|(&a, &b)| (f64::from(a) - b).abs())
+        .fold(0.0, f64::max)
+        / scale.max(1e-30)
 }
 
 /// Largest `|a − b|` over the largest `|b|`.
@@ -534,9 +567,12 @@ proptest! {
         let text = rng.states(text_len, hidden);
         let vision = rng.states(vision_len, hidden);
         let want = layer.scores_f64(&text, &vision);
+        // Tiny geometries (one hidden unit, one vision token) can cancel to nearly 0: the
+        // error is measured against the size of the summed terms, not of the sum.
+        let size = layer.magnitudes_f64(&text, &vision);
         let fast = score_hidden(&text, text_len, &vision, vision_len, layer.weights(), heads).unwrap();
         let slow = naive::score_hidden(&text, text_len, &vision, vision_len, layer.weights(), heads).unwrap();
-        prop_assert!(rel_err(&fast, &want) < 1e-4, "factorised {}", rel_err(&fast, &want));
-        prop_assert!(rel_err(&slow, &want) < 1e-4, "naive {}", rel_err(&slow, &want));
+        prop_assert!(cond_err(&fast, &want, &size) < 1e-4, "factorised {}", cond_err(&fast, &want, &size));
+        prop_assert!(cond_err(&slow, &want, &size) < 1e-4, "naive {}", cond_err(&slow, &want, &size));
     }
 }
