@@ -255,23 +255,14 @@ fn bench(c: &mut Criterion) {
                 let mut engine = Engine::new(adp::core::Gate::preset(preset).unwrap(), mode, None);
                 let mut n = 0u64;
                 for e in &events {
-                    let input = match e {
-                        adp::log::Event::Chunk(c) => Input::Chunk {
-                            log_time: c.log_time,
-                            actions: &c.actions,
-                        },
-                        adp::log::Event::Pose(p) => Input::Pose {
-                            log_time: p.log_time,
-                            position: p.position,
-                            orientation: p.orientation,
-                        },
-                        adp::log::Event::Decision(_) => continue,
+                    let Some(input) = Input::of(e) else {
+                        continue;
                     };
                     if let Some(r) = engine.push(input).unwrap() {
                         n += u64::from(black_box(r).decision.state.is_pruned());
                     }
                 }
-                n + engine.finish().map_or(0, |_| 1)
+                n + engine.finish().unwrap().map_or(0, |_| 1)
             })
         });
     }

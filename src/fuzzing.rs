@@ -9,7 +9,7 @@ use adp_core::{Gate, Reason, State};
 use adp_log::cdr::{CdrPlan, CdrValues};
 use adp_log::path::FieldPath;
 use adp_log::ros2msg::MessageDefinition;
-use adp_log::{Event, EventReader, ReadOptions, Windower, Windowing};
+use adp_log::{EventReader, ReadOptions, WindowCollector, Windowing};
 
 /// Config parsing: the bytes as TOML, as JSON (project and reference formats), and as a
 /// single override of each known key. Errors are fine; panics are not.
@@ -105,7 +105,7 @@ pub fn mcap_replay(data: &[u8]) {
     let Ok(mut reader) = EventReader::new(data, &options) else {
         return;
     };
-    let mut windower = Windower::new(Windowing::Auto { omega: 8 });
+    let mut windower = WindowCollector::new(Windowing::Auto { omega: 8 });
     let Ok(mut gate) = Gate::preset("official") else {
         return;
     };
@@ -126,10 +126,7 @@ pub fn mcap_replay(data: &[u8]) {
     };
     for event in reader.by_ref() {
         events += 1;
-        if let Event::Decision(_) = event {
-            continue;
-        }
-        if let Some(w) = windower.push(event) {
+        if let Some(w) = windower.push(&event) {
             feed(w, &mut gate);
         }
         if events > 1_000_000 {

@@ -10,8 +10,9 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
 use adp::core::{Decision, Gate};
-use adp::log::{EpisodeWriter, Event, EventReader, ReadOptions, Windower, Windowing};
+use adp::log::{EpisodeWriter, EventReader, Input, ReadOptions};
 use adp::synthetic::pick_and_place;
+use adp_cli::engine::{Engine, Mode};
 
 /// Child: writes the synthetic episode window by window, flushing after each and
 /// printing `flushed <window>`; then sleeps so that the parent can kill it mid-way.
@@ -46,30 +47,18 @@ fn crash_child() {
     std::thread::sleep(std::time::Duration::from_secs(60));
 }
 
+/// Replays the bytes through replay's gate loop (the windower feeding the gate).
 fn replay(bytes: &[u8]) -> (Vec<Decision>, bool) {
     let mut reader = EventReader::new(bytes, &ReadOptions::default()).unwrap();
-    let mut windower = Windower::new(Windowing::ByChunks);
-    let mut gate = Gate::preset("official").unwrap();
+    let gate = Gate::preset("official").unwrap();
+    let mut engine = Engine::new(gate, Mode::Observed, None);
     let mut out = Vec::new();
-    let mut feed = |w: adp::log::Window, out: &mut Vec<Decision>| {
-        if w.closed {
-            for p in &w.poses {
-                gate.observe(p.position, p.orientation).unwrap();
-            }
-            out.push(gate.close_window());
-        }
-    };
     for event in reader.by_ref() {
-        if matches!(event, Event::Decision(_)) {
-            continue;
-        }
-        if let Some(w) = windower.push(event) {
-            feed(w, &mut out);
+        if let Some(input) = Input::of(&event) {
+            out.extend(engine.push(input).unwrap().map(|r| r.decision));
         }
     }
-    for w in windower.finish() {
-        feed(w, &mut out);
-    }
+    out.extend(engine.finish().unwrap().map(|r| r.decision));
     let complete = reader.report().ending.is_some_and(|e| e.is_complete());
     (out, complete)
 }

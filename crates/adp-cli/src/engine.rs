@@ -1,7 +1,9 @@
 //! The gate loop: a log's chunks and poses, in log-time order, through a [`Gate`]
 //! (SPEC §1 windows, §4 the gate).
 //!
-//! An [`Engine`] takes one input at a time and returns the decision it caused, if any:
+//! An [`Engine`] takes one input at a time and returns the decision it caused, if any. The
+//! windows are cut by `adp-log`'s [`Windower`] (SPEC §1); the engine only feeds its cuts
+//! into the gate:
 //!
 //! - **commanded mode**: each chunk is one window; [`Gate::step`] gives the next window's
 //!   state at once. Poses are ignored.
@@ -21,6 +23,8 @@
 //! buffers, and a [`Record`] is a small `Copy` value.
 
 use adp_core::{Decision, Gate};
+pub use adp_log::Input;
+use adp_log::{Opening, PoseEvent, WindowEnd, WindowSink, Windower, Windowing};
 use anyhow::{Context, Result};
 
 /// Where the gate's motion comes from (SPEC §2).
@@ -47,27 +51,6 @@ impl std::fmt::Display for Mode {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
     }
-}
-
-/// One input of the loop, borrowed from the reader's event.
-#[derive(Debug, Clone, Copy)]
-pub enum Input<'a> {
-    /// An action chunk: `ω` actions `[Δx, Δy, Δz, Δφ, Δθ, Δψ, g]`.
-    Chunk {
-        /// Log time of the chunk's message, ns.
-        log_time: u64,
-        /// The actions.
-        actions: &'a [[f64; 7]],
-    },
-    /// An observed end-effector pose.
-    Pose {
-        /// Log time of the pose's message, ns.
-        log_time: u64,
-        /// Position, metres.
-        position: [f64; 3],
-        /// Orientation quaternion `[x, y, z, w]`, when logged.
-        orientation: Option<[f64; 4]>,
-    },
 }
 
 /// A decision with the log time at which it was made: the time of the last message it
@@ -117,63 +100,56 @@ impl Tally {
     }
 }
 
-/// The gate loop over one log (see the [module docs](self)).
+/// The gate loop over one log (see the [module docs](self)): a [`Windower`] cuts the
+/// inputs, and [`Feed`] turns its cuts into gate calls.
 #[derive(Debug, Clone)]
 pub struct Engine {
+    windower: Windower,
+    feed: Feed,
+}
+
+/// The gate side of the loop: what each cut of the windower asks of the gate.
+#[derive(Debug, Clone)]
+struct Feed {
     gate: Gate,
     mode: Mode,
-    /// Observed mode without chunks: ω.
-    poses_only: Option<usize>,
     tally: Tally,
-    /// Observed mode: the latest pose before the first chunk.
-    pending_start: Option<([f64; 3], Option<[f64; 4]>, u64)>,
-    /// A window is open (observed mode).
-    open: bool,
-    /// Actions of the open window's chunk (observed mode).
-    open_omega: usize,
-    /// Points of the open window, its start included (observed mode).
-    open_points: usize,
-    /// The open window's state has been counted in the tally.
-    open_counted: bool,
-    /// Log time of the open window's latest message.
-    open_time: u64,
+    /// The decision the latest input caused (at most one per input).
+    record: Option<Record>,
 }
 
 impl Engine {
     /// A loop around `gate` in `mode`. `poses_only` is `Some(ω)` for an observed replay
     /// of a log that has no chunks.
     pub fn new(gate: Gate, mode: Mode, poses_only: Option<usize>) -> Self {
+        let windowing = match (mode, poses_only) {
+            (Mode::Observed, Some(omega)) => Windowing::BySteps { omega },
+            _ => Windowing::ByChunks,
+        };
         Engine {
-            gate,
-            mode,
-            poses_only: if mode == Mode::Observed {
-                poses_only
-            } else {
-                None
+            windower: Windower::new(windowing),
+            feed: Feed {
+                gate,
+                mode,
+                tally: Tally::default(),
+                record: None,
             },
-            tally: Tally::default(),
-            pending_start: None,
-            open: false,
-            open_omega: 0,
-            open_points: 0,
-            open_counted: false,
-            open_time: 0,
         }
     }
 
     /// The mode.
     pub fn mode(&self) -> Mode {
-        self.mode
+        self.feed.mode
     }
 
     /// The gate.
     pub fn gate(&self) -> &Gate {
-        &self.gate
+        &self.feed.gate
     }
 
     /// Counts so far.
     pub fn counts(&self) -> &Tally {
-        &self.tally
+        &self.feed.tally
     }
 
     /// Feeds one input; returns the decision it caused, if any.
@@ -183,61 +159,24 @@ impl Engine {
     #[inline]
     pub fn push(&mut self, input: Input<'_>) -> Result<Option<Record>> {
         match input {
-            Input::Chunk { log_time, actions } => {
-                self.tally.chunks += 1;
-                match self.mode {
-                    Mode::Commanded => Ok(Some(self.step(log_time, actions)?)),
-                    Mode::Observed if self.poses_only.is_some() => Ok(None),
-                    Mode::Observed => Ok(self.chunk_boundary(log_time, actions.len())?),
-                }
-            }
-            Input::Pose {
-                log_time,
-                position,
-                orientation,
-            } => {
-                self.tally.poses += 1;
-                match (self.mode, self.poses_only) {
-                    (Mode::Commanded, _) => Ok(None),
-                    (Mode::Observed, Some(omega)) => {
-                        self.pose_only(log_time, position, orientation, omega)
-                    }
-                    (Mode::Observed, None) => {
-                        if self.open {
-                            self.observe(log_time, position, orientation)?;
-                        } else {
-                            self.pending_start = Some((position, orientation, log_time));
-                        }
-                        Ok(None)
-                    }
-                }
-            }
+            Input::Chunk { .. } => self.feed.tally.chunks += 1,
+            Input::Pose(_) => self.feed.tally.poses += 1,
         }
+        self.windower.push(input, &mut self.feed)?;
+        Ok(self.feed.record.take())
     }
 
-    /// Ends the log: closes the open window if it is complete.
-    pub fn finish(&mut self) -> Option<Record> {
-        if self.mode != Mode::Observed || !self.open {
-            return None;
-        }
-        self.open = false;
-        if self.open_points > self.open_omega {
-            Some(self.close())
-        } else {
-            if self.poses_only.is_some() && self.open_points > 1 {
-                // A trailing partial window ran some steps but decides nothing.
-                self.count_open();
-            }
-            None
-        }
+    /// Ends the log: the open window decides only if it closes (holds a pose after each
+    /// of its chunk's actions, or ω steps).
+    pub fn finish(&mut self) -> Result<Option<Record>> {
+        self.windower.finish(&mut self.feed)?;
+        Ok(self.feed.record.take())
     }
+}
 
-    fn count_open(&mut self) {
-        if !self.open_counted {
-            self.open_counted = true;
-            self.tally.windows_run += 1;
-            self.tally.pruned_run += u64::from(self.gate.state().is_pruned());
-        }
+impl Feed {
+    fn observed(&self) -> bool {
+        self.mode == Mode::Observed
     }
 
     fn tally_decision(&mut self, d: &Decision) {
@@ -246,9 +185,28 @@ impl Engine {
         self.tally.resets += u64::from(d.reason == adp_core::Reason::StreakReset);
     }
 
-    fn step(&mut self, log_time: u64, actions: &[[f64; 7]]) -> Result<Record> {
+    fn observe(&mut self, pose: &PoseEvent) -> Result<()> {
+        self.gate
+            .observe(pose.position, pose.orientation)
+            .context("the gate refused a pose")
+    }
+}
+
+impl WindowSink for Feed {
+    type Error = anyhow::Error;
+
+    fn open(&mut self, w: &Opening<'_>) -> Result<()> {
+        // The window runs in the state the gate holds now.
         self.tally.windows_run += 1;
         self.tally.pruned_run += u64::from(self.gate.state().is_pruned());
+        if self.observed() {
+            // A later window's start pose is the previous one's last: the gate carries it.
+            if let (true, Some(start)) = (w.fresh_start, &w.start) {
+                self.observe(start)?;
+            }
+            return Ok(());
+        }
+        let actions = w.actions.unwrap_or_default();
         let decision = if actions.is_empty() {
             // An empty chunk is bad data, not a programming error: fail safe.
             self.gate.decide(None)
@@ -258,74 +216,30 @@ impl Engine {
                 .context("the gate refused a chunk")?
         };
         self.tally_decision(&decision);
-        Ok(Record { log_time, decision })
-    }
-
-    fn observe(
-        &mut self,
-        log_time: u64,
-        position: [f64; 3],
-        orientation: Option<[f64; 4]>,
-    ) -> Result<()> {
-        self.gate
-            .observe(position, orientation)
-            .context("the gate refused a pose")?;
-        self.open_points += 1;
-        self.open_time = log_time;
+        self.record = Some(Record {
+            log_time: w.log_time,
+            decision,
+        });
         Ok(())
     }
 
-    fn close(&mut self) -> Record {
-        let decision = self.gate.close_window();
-        self.tally_decision(&decision);
-        Record {
-            log_time: self.open_time,
-            decision,
+    fn pose(&mut self, pose: &PoseEvent) -> Result<()> {
+        if self.observed() {
+            self.observe(pose)?;
         }
+        Ok(())
     }
 
-    fn chunk_boundary(&mut self, log_time: u64, omega: usize) -> Result<Option<Record>> {
-        let record = if self.open { Some(self.close()) } else { None };
-        self.open = true;
-        self.open_omega = omega;
-        self.open_counted = false;
-        self.count_open();
-        self.open_time = log_time;
-        // The carried start pose (the previous window's last valid pose), if any.
-        self.open_points = self.gate.open_poses();
-        if record.is_none() {
-            if let Some((p, q, t)) = self.pending_start.take() {
-                self.observe(t, p, q)?;
-                self.open_time = t.max(log_time);
-            }
+    fn end(&mut self, end: &WindowEnd) -> Result<()> {
+        if self.observed() && end.closed {
+            let decision = self.gate.close_window();
+            self.tally_decision(&decision);
+            self.record = Some(Record {
+                log_time: end.log_time,
+                decision,
+            });
         }
-        Ok(record)
-    }
-
-    fn pose_only(
-        &mut self,
-        log_time: u64,
-        position: [f64; 3],
-        orientation: Option<[f64; 4]>,
-        omega: usize,
-    ) -> Result<Option<Record>> {
-        if !self.open {
-            self.open = true;
-            self.open_omega = omega;
-            self.open_counted = false;
-            self.open_points = self.gate.open_poses();
-        }
-        self.observe(log_time, position, orientation)?;
-        if self.open_points > 1 {
-            self.count_open();
-        }
-        if self.open_points > omega {
-            let record = self.close();
-            self.open = false;
-            Ok(Some(record))
-        } else {
-            Ok(None)
-        }
+        Ok(())
     }
 }
 
@@ -339,10 +253,19 @@ mod tests {
     }
 
     fn pose(t: u64, x: f64) -> Input<'static> {
-        Input::Pose {
+        Input::Pose(PoseEvent {
             log_time: t,
+            step: None,
             position: [x, 0.0, 0.0],
             orientation: None,
+        })
+    }
+
+    fn chunk(log_time: u64, actions: &[[f64; 7]]) -> Input<'_> {
+        Input::Chunk {
+            log_time,
+            index: None,
+            actions,
         }
     }
 
@@ -351,18 +274,12 @@ mod tests {
         let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
         let chunk = [[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8];
         for i in 0..5u64 {
-            let r = e
-                .push(Input::Chunk {
-                    log_time: i * 10,
-                    actions: &chunk,
-                })
-                .unwrap()
-                .unwrap();
+            let r = e.push(chunk(i * 10, &chunk)).unwrap().unwrap();
             assert_eq!(r.decision.window, i + 2);
             assert_eq!(r.log_time, i * 10);
         }
         assert!(e.push(pose(1, 0.0)).unwrap().is_none());
-        assert_eq!(e.finish(), None);
+        assert_eq!(e.finish().unwrap(), None);
         assert_eq!(e.counts().windows_run, 5);
         assert_eq!(e.counts().decisions, 5);
     }
@@ -389,20 +306,14 @@ mod tests {
         e.push(pose(1, xs[0])).unwrap();
         let mut t = 2;
         for w in 0..4 {
-            got.extend(
-                e.push(Input::Chunk {
-                    log_time: t,
-                    actions: &chunk,
-                })
-                .unwrap(),
-            );
+            got.extend(e.push(chunk(t, &chunk)).unwrap());
             t += 1;
             for k in 1..=omega {
                 assert!(e.push(pose(t, xs[w * omega + k])).unwrap().is_none());
                 t += 1;
             }
         }
-        got.extend(e.finish());
+        got.extend(e.finish().unwrap());
         let got: Vec<Decision> = got.into_iter().map(|r| r.decision).collect();
         assert_eq!(got, expected);
         assert_eq!(e.counts().windows_run, 4);
@@ -413,14 +324,10 @@ mod tests {
         let mut e = Engine::new(gate("official"), Mode::Observed, None);
         let chunk = [[0.0; 7]; 3];
         e.push(pose(0, 0.0)).unwrap();
-        e.push(Input::Chunk {
-            log_time: 1,
-            actions: &chunk,
-        })
-        .unwrap();
+        e.push(chunk(1, &chunk)).unwrap();
         e.push(pose(2, 0.1)).unwrap();
         e.push(pose(3, 0.2)).unwrap();
-        assert_eq!(e.finish(), None);
+        assert_eq!(e.finish().unwrap(), None);
         assert_eq!(e.counts().windows_run, 1);
         assert_eq!(e.counts().decisions, 0);
     }
@@ -437,7 +344,7 @@ mod tests {
             }
         }
         assert_eq!(decisions, 2);
-        assert_eq!(e.finish(), None);
+        assert_eq!(e.finish().unwrap(), None);
         // Two complete windows, one partial (steps 9 and 10) that ran.
         assert_eq!(e.counts().windows_run, 3);
     }
@@ -445,13 +352,7 @@ mod tests {
     #[test]
     fn empty_chunk_fails_safe() {
         let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
-        let r = e
-            .push(Input::Chunk {
-                log_time: 0,
-                actions: &[],
-            })
-            .unwrap()
-            .unwrap();
+        let r = e.push(chunk(0, &[])).unwrap().unwrap();
         assert_eq!(r.decision.reason, Reason::InvalidInput);
         assert_eq!(r.decision.state, State::Full);
     }

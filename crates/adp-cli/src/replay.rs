@@ -501,23 +501,12 @@ fn run(
             })?;
         }
         observer.event(e)?;
-        let input = match e {
-            Event::Chunk(c) => Input::Chunk {
-                log_time: c.log_time,
-                actions: &c.actions,
-            },
-            Event::Pose(p) => Input::Pose {
-                log_time: p.log_time,
-                position: p.position,
-                orientation: p.orientation,
-            },
-            Event::Decision(d) => {
-                if let Some(a) = audit.as_mut() {
-                    audited = true;
-                    a.logged(logged(d.log_time, &d.decision));
-                }
-                return Ok(());
+        let Some(input) = Input::of(e) else {
+            if let (Event::Decision(d), Some(a)) = (e, audit.as_mut()) {
+                audited = true;
+                a.logged(logged(d.log_time, &d.decision));
             }
+            return Ok(());
         };
         if let Some(r) = engine.push(input)? {
             if let Some(a) = audit.as_mut() {
@@ -535,7 +524,7 @@ fn run(
     for e in reader.by_ref() {
         handle(&e, observer, &mut engine, &mut audit)?;
     }
-    if let Some(r) = engine.finish() {
+    if let Some(r) = engine.finish()? {
         if let Some(a) = audit.as_mut() {
             a.replayed(Replayed::from_decision(r.log_time, &r.decision));
         }

@@ -6,6 +6,7 @@ use adp_cli::audit::{Audit, Logged, Replayed, Tolerance};
 use adp_cli::engine::{Engine, Input, Mode};
 use adp_cli::render::{csv, jsonl};
 use adp_core::Gate;
+use adp_log::PoseEvent;
 
 #[global_allocator]
 static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;
@@ -42,6 +43,7 @@ fn windows(engine: &mut Engine, audit: &mut Audit, from: usize, windows: usize) 
         records[0] = engine
             .push(Input::Chunk {
                 log_time: t,
+                index: None,
                 actions: &c,
             })
             .unwrap();
@@ -50,11 +52,12 @@ fn windows(engine: &mut Engine, audit: &mut Audit, from: usize, windows: usize) 
                 p[j] += a[j];
             }
             let r = engine
-                .push(Input::Pose {
+                .push(Input::Pose(PoseEvent {
                     log_time: t + k as u64 + 1,
+                    step: None,
                     position: p,
                     orientation: Some([0.0, 0.0, 0.0, 1.0]),
-                })
+                }))
                 .unwrap();
             records[1] = records[1].or(r);
         }

@@ -15,7 +15,8 @@ use std::io::BufWriter;
 use std::time::Instant;
 
 use adp_log::{
-    ChunkCompression, EpisodeWriter, EventReader, ReadOptions, Windower, Windowing, WriterOptions,
+    ChunkCompression, EpisodeWriter, EventReader, ReadOptions, WindowCollector, Windowing,
+    WriterOptions,
 };
 
 const OMEGA: usize = 8;
@@ -200,11 +201,11 @@ fn time_read(path: &std::path::Path, observed: bool) -> (usize, f64) {
         let start = Instant::now();
         let cpu_start = cpu_ns();
         let reader = EventReader::open(path, &ReadOptions::default()).expect("open");
-        let mut windower = Windower::new(Windowing::ByChunks);
+        let mut windower = WindowCollector::new(Windowing::ByChunks);
         let mut count = 0usize;
         let mut checksum = 0.0;
         for e in reader {
-            if let Some(w) = windower.push(e) {
+            if let Some(w) = windower.push(&e) {
                 count += 1;
                 checksum += if observed {
                     w.poses.last().map_or(0.0, |p| p.position[0])

@@ -15,8 +15,7 @@
 //! aligns nothing after its length. Other encapsulations (parameter lists, XCDR2) are
 //! reported as unsupported.
 
-use crate::decode::DecodeError;
-use crate::error::{Error, Result};
+use crate::error::{DecodeError, Error, Result};
 use crate::path::{FieldPath, Index};
 use crate::ros2msg::{ArrayKind, BaseType, FieldDef, MessageDefinition, MessageType, Primitive};
 

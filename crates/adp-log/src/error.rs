@@ -1,8 +1,10 @@
-//! The crate's error type.
+//! The crate's errors: [`Error`] for the caller's mistakes and for I/O that cannot start
+//! (a file that cannot be opened, a writer that fails), and [`DecodeError`] for one message
+//! that cannot be decoded.
 //!
-//! Errors are for the caller's mistakes and for I/O that cannot start (a file that cannot be
-//! opened, a writer that fails). Damage *inside* a log is not an error: readers yield every
-//! intact event and describe the damage in their [`ReadReport`](crate::ReadReport).
+//! Damage *inside* a log is not an error: readers yield every intact event, skip the
+//! messages they cannot decode, and describe both in their
+//! [`ReadReport`](crate::ReadReport).
 
 use std::path::PathBuf;
 
@@ -65,5 +67,22 @@ impl Error {
             name,
             message: message.into(),
         }
+    }
+}
+
+/// Why one message could not be decoded. The reader counts these per channel and keeps the
+/// first message of each channel's errors; the message itself is skipped.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct DecodeError(String);
+
+impl DecodeError {
+    pub(crate) fn new(message: impl Into<String>) -> Self {
+        DecodeError(message.into())
+    }
+
+    /// The explanation.
+    pub fn message(&self) -> &str {
+        &self.0
     }
 }

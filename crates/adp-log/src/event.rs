@@ -68,6 +68,15 @@ pub struct PoseEvent {
     pub orientation: Option<[f64; 4]>,
 }
 
+/// Frame and rotation names found in the log's action chunks (the first ones given).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChunkConventions {
+    /// How the deltas compose (`body`, `world`, `decoupled`, ...), as logged.
+    pub frame: Option<String>,
+    /// The rotation parameterisation (`euler_xyz`, `axis_angle`, ...), as logged.
+    pub rotation: Option<String>,
+}
+
 /// A gate decision found in the log.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecisionEvent {

@@ -17,10 +17,11 @@
 //!   no ROS install is needed. Damage never loses the events before it: the
 //!   [`ReadReport`] says what was skipped and where the data ended ([`Ending`]).
 //!   [`inspect`] reports every channel and whether replay can use it.
-//! - **Windowing** ([`window`]): [`Windower`] cuts events into per-window inputs (SPEC §1).
+//! - **Windowing** ([`window`]): [`Windower`] cuts events into windows as they stream by
+//!   (SPEC §1), allocation-free; [`WindowCollector`] gathers them into owned [`Window`]s.
 //!
 //! ```
-//! use adp_log::{EpisodeWriter, EventReader, ReadOptions, Windower, Windowing};
+//! use adp_log::{EpisodeWriter, EventReader, ReadOptions, WindowCollector, Windowing};
 //!
 //! // Write an episode: start pose, then per window a chunk and one pose per action.
 //! let mut w = EpisodeWriter::new(std::io::Cursor::new(Vec::new()))?;
@@ -38,10 +39,10 @@
 //!
 //! // Read it back and cut windows.
 //! let mut reader = EventReader::new(bytes.as_slice(), &ReadOptions::default())?;
-//! let mut windower = Windower::new(Windowing::ByChunks);
+//! let mut windower = WindowCollector::new(Windowing::ByChunks);
 //! let mut windows = Vec::new();
 //! for event in reader.by_ref() {
-//!     windows.extend(windower.push(event));
+//!     windows.extend(windower.push(&event));
 //! }
 //! windows.extend(windower.finish());
 //! assert_eq!(windows.len(), 3);
@@ -51,23 +52,25 @@
 //! ```
 
 pub mod cdr;
+mod copy;
 pub mod decode;
 mod error;
 mod event;
-mod fastjson;
 pub mod format;
 pub mod path;
 mod reader;
+mod reorder;
 pub mod ros2msg;
 mod walk;
 pub mod window;
 mod writer;
 
-pub use decode::{ChunkConventions, DecodeError, Role};
-pub use error::{Error, Result};
+pub use copy::{CopyOptions, CopyReport, copy_with_decisions};
+pub use decode::Role;
+pub use error::{DecodeError, Error, Result};
 pub use event::{
-    Action, ChunkEvent, DecisionEvent, Event, LogMetadata, LoggedDecision, LoggedReason,
-    LoggedState, LoggedThresholds, PoseEvent,
+    Action, ChunkConventions, ChunkEvent, DecisionEvent, Event, LogMetadata, LoggedDecision,
+    LoggedReason, LoggedState, LoggedThresholds, PoseEvent,
 };
 pub use format::FORMAT_VERSION;
 pub use reader::{
@@ -75,7 +78,7 @@ pub use reader::{
     inspect_reader, read_events,
 };
 pub use walk::{Damage, EndReason, EndedEarly, Ending};
-pub use window::{Window, Windower, Windowing, windows};
-pub use writer::{
-    ChunkCompression, CopyOptions, CopyReport, EpisodeWriter, WriterOptions, copy_with_decisions,
+pub use window::{
+    Input, Opening, Window, WindowCollector, WindowEnd, WindowSink, Windower, Windowing, windows,
 };
+pub use writer::{ChunkCompression, EpisodeWriter, WriterOptions};

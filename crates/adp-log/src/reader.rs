@@ -9,12 +9,13 @@ use std::path::Path;
 use mcap::records;
 use serde::{Deserialize, Serialize};
 
-use crate::decode::{self, Binding, ChunkConventions, Decoder, Overrides, Role, SchemaRef};
+use crate::decode::{self, Binding, Decoder, Overrides, Role, SchemaRef};
 use crate::error::{Error, Result};
-use crate::event::{Event, LogMetadata};
+use crate::event::{ChunkConventions, Event, LogMetadata};
 use crate::format::{FORMAT_VERSION, METADATA_NAME};
 use crate::path::FieldPath;
-use crate::walk::{Damage, Ending, MessageHeader, Reorder, Sink, Timed, WalkOptions, Walker};
+use crate::reorder::{Reorder, Timed};
+use crate::walk::{Damage, Ending, MessageHeader, Sink, WalkOptions, Walker};
 
 /// What to read and how.
 ///

@@ -5,7 +5,7 @@ mod common;
 
 use adp_log::{
     ChunkEvent, DecisionEvent, Event, LoggedDecision, LoggedReason, LoggedState, PoseEvent,
-    ReadOptions, Window, Windower, Windowing, windows,
+    ReadOptions, Window, WindowCollector, Windowing, windows,
 };
 
 fn pose(t: u64, x: f64) -> Event {
@@ -225,13 +225,13 @@ fn auto_uses_chunks_when_there_are_some() {
 
 #[test]
 fn windower_push_hands_windows_out_as_they_close() {
-    let mut w = Windower::new(Windowing::ByChunks);
-    assert!(w.push(pose(0, 0.0)).is_none());
-    assert!(w.push(chunk(1, 1)).is_none());
-    assert!(w.push(pose(2, 2.0)).is_none());
-    let first = w.push(chunk(3, 1)).unwrap();
+    let mut w = WindowCollector::new(Windowing::ByChunks);
+    assert!(w.push(&pose(0, 0.0)).is_none());
+    assert!(w.push(&chunk(1, 1)).is_none());
+    assert!(w.push(&pose(2, 2.0)).is_none());
+    let first = w.push(&chunk(3, 1)).unwrap();
     assert_eq!(first.window, 1);
-    assert!(w.push(decision(4)).is_none());
+    assert!(w.push(&decision(4)).is_none());
     let rest = w.finish();
     assert_eq!(rest.len(), 1);
     assert!(!rest[0].closed);
@@ -251,5 +251,127 @@ fn windows_of_a_written_episode() {
         let steps: Vec<u64> = win.poses.iter().map(|p| p.step.unwrap()).collect();
         let first = i as u64 * 8;
         assert_eq!(steps, (first..=first + 8).collect::<Vec<_>>());
+    }
+}
+
+/// SPEC §1 read literally over the whole stream: the reference the streaming windower is
+/// compared against.
+fn reference(events: &[Event], mode: Windowing) -> Vec<Window> {
+    let inputs: Vec<&Event> = events
+        .iter()
+        .filter(|e| !matches!(e, Event::Decision(_)))
+        .collect();
+    let pose_of = |e: &&Event| match e {
+        Event::Pose(p) => Some(*p),
+        _ => None,
+    };
+    let chunks: Vec<usize> = (0..inputs.len())
+        .filter(|&i| matches!(inputs[i], Event::Chunk(_)))
+        .collect();
+    let (by_chunks, omega) = match mode {
+        Windowing::ByChunks => (true, 0),
+        Windowing::BySteps { omega } => (false, omega.max(1)),
+        Windowing::Auto { omega } => (!chunks.is_empty(), omega.max(1)),
+    };
+    let mut out = Vec::new();
+    if by_chunks {
+        for (i, &at) in chunks.iter().enumerate() {
+            let Event::Chunk(c) = inputs[at] else {
+                unreachable!()
+            };
+            let next = chunks.get(i + 1).copied().unwrap_or(inputs.len());
+            let start = inputs[..at].iter().rev().find_map(pose_of);
+            let steps: Vec<PoseEvent> = inputs[at + 1..next].iter().filter_map(pose_of).collect();
+            out.push(Window {
+                window: i as u64 + 1,
+                log_time: c.log_time,
+                chunk_index: c.index,
+                actions: Some(c.actions.clone()),
+                omega: c.actions.len(),
+                has_start_pose: start.is_some(),
+                closed: i + 1 < chunks.len() || steps.len() >= c.actions.len(),
+                poses: start.into_iter().chain(steps).collect(),
+            });
+        }
+    } else {
+        let poses: Vec<PoseEvent> = inputs.iter().filter_map(pose_of).collect();
+        let mut lo = 0;
+        while lo + 1 < poses.len() {
+            let hi = (lo + omega).min(poses.len() - 1);
+            out.push(Window {
+                window: out.len() as u64 + 1,
+                log_time: poses[lo].log_time,
+                chunk_index: None,
+                actions: None,
+                omega,
+                has_start_pose: true,
+                poses: poses[lo..=hi].to_vec(),
+                closed: hi - lo == omega,
+            });
+            lo = hi;
+        }
+    }
+    out
+}
+
+mod streams {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// 0: pose, 1: chunk of `n % 4` actions, 2: decision; time steps of 0 or 1 (ties).
+    fn stream() -> impl Strategy<Value = Vec<Event>> {
+        prop::collection::vec((0u8..3, 0usize..4, 0u64..2, -1.0f64..1.0), 0..40).prop_map(|items| {
+            let mut t = 0;
+            items
+                .into_iter()
+                .enumerate()
+                .map(|(i, (kind, n, dt, x))| {
+                    t += dt;
+                    match kind {
+                        0 => pose(t, x),
+                        1 => Event::Chunk(ChunkEvent {
+                            log_time: t,
+                            index: Some(i as u64),
+                            actions: vec![[x; 7]; n],
+                        }),
+                        _ => decision(t),
+                    }
+                })
+                .collect()
+        })
+    }
+
+    fn mode() -> impl Strategy<Value = Windowing> {
+        prop_oneof![
+            Just(Windowing::ByChunks),
+            (0usize..5).prop_map(|omega| Windowing::BySteps { omega }),
+            (0usize..5).prop_map(|omega| Windowing::Auto { omega }),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn the_streaming_windower_cuts_as_the_spec_reads(events in stream(), mode in mode()) {
+            let got: Vec<Window> = windows(events.clone(), mode).collect();
+            prop_assert_eq!(got, reference(&events, mode));
+        }
+
+        #[test]
+        fn windows_are_handed_out_as_soon_as_they_end(events in stream(), mode in mode()) {
+            // Every window but those `finish` returns ends at an event: a chunk (the next
+            // window's) or a pose (the ω-th step).
+            let mut c = WindowCollector::new(mode);
+            let mut early = Vec::new();
+            for e in &events {
+                early.extend(c.push(e));
+            }
+            let tail = c.finish();
+            let all = reference(&events, mode);
+            prop_assert_eq!(early.len() + tail.len(), all.len());
+            if !matches!(mode, Windowing::Auto { .. }) {
+                prop_assert!(tail.len() <= 1);
+            }
+            prop_assert!(early.iter().all(|w| w.closed));
+        }
     }
 }

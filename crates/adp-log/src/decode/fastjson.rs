@@ -7,8 +7,7 @@
 //! and the caller decodes the message with `serde_json`, so both paths accept the same
 //! messages and produce the same values.
 
-use crate::decode::ChunkConventions;
-use crate::event::Action;
+use crate::event::{Action, ChunkConventions};
 
 const MAX_DEPTH: usize = 64;
 
@@ -480,73 +479,5 @@ mod tests {
         assert_eq!(p[0], 1.0);
         assert!(p[1].is_nan() && p[2].is_nan());
         assert_eq!(q.unwrap()[3], 1.0);
-    }
-}
-
-#[cfg(test)]
-mod timing {
-    fn cpu_ns() -> u64 {
-        std::fs::read_to_string("/proc/thread-self/schedstat")
-            .ok()
-            .and_then(|s| s.split_whitespace().next()?.parse().ok())
-            .unwrap_or(0)
-    }
-
-    /// `cargo test --release -p adp-log --lib fastjson::timing -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn pose_and_chunk_speed() {
-        let pose = br#"{"timestamp":{"sec":0,"nsec":2000},"frame_id":"world","step":1,"pose":{"position":{"x":0.40123456789012345,"y":0.004012345678901234,"z":0.15987654321098765},"orientation":{"x":0.0,"y":0.0,"z":0.382683432,"w":0.923879533}}}"#;
-        let n = 1_000_000;
-        let mut s = 0.0;
-        let t = cpu_ns();
-        for _ in 0..n {
-            let (_, p, _) = super::pose(std::hint::black_box(pose)).unwrap();
-            s += p[0];
-        }
-        println!("pose: {:.0} ns/msg", (cpu_ns() - t) as f64 / n as f64);
-        let t = cpu_ns();
-        for _ in 0..n {
-            let (_, p, _) = crate::decode::tests_serde_pose(std::hint::black_box(pose));
-            s += p[0];
-        }
-        println!(
-            "pose via serde: {:.0} ns/msg",
-            (cpu_ns() - t) as f64 / n as f64
-        );
-        let actions: Vec<[f64; 7]> = (0..8)
-            .map(|i| std::array::from_fn(|j| (((i * 7 + j) as f64) * 0.123456789).sin() * 0.01))
-            .collect();
-        let chunk =
-            serde_json::to_vec(&serde_json::json!({"index": 5, "omega": 8, "actions": actions}))
-                .unwrap_or_default();
-        let mut c = crate::decode::ChunkConventions::default();
-        let m = n / 10;
-        let t = cpu_ns();
-        for _ in 0..m {
-            let (_, _, a) = super::chunk(std::hint::black_box(&chunk), &mut c, true).unwrap();
-            s += a[3][3];
-        }
-        println!("chunk: {:.0} ns/msg", (cpu_ns() - t) as f64 / m as f64);
-        let t = cpu_ns();
-        for _ in 0..m {
-            let v: serde_json::Value =
-                serde_json::from_slice(std::hint::black_box(&chunk)).unwrap_or_default();
-            s += v["index"].as_f64().unwrap_or(0.0);
-        }
-        println!(
-            "chunk as serde Value: {:.0} ns/msg",
-            (cpu_ns() - t) as f64 / m as f64
-        );
-        let t = cpu_ns();
-        for _ in 0..n {
-            for x in ["0.40123456789012345", "0.004012345678901234", "0.923879533"] {
-                s += std::hint::black_box(x).parse::<f64>().unwrap_or(0.0);
-            }
-        }
-        println!(
-            "3 std float parses: {:.0} ns ({s})",
-            (cpu_ns() - t) as f64 / n as f64
-        );
     }
 }
