@@ -261,7 +261,7 @@ mod tests {
         })
     }
 
-    fn chunk(log_time: u64, actions: &[[f64; 7]]) -> Input<'_> {
+    fn chunk_at(log_time: u64, actions: &[[f64; 7]]) -> Input<'_> {
         Input::Chunk {
             log_time,
             index: None,
@@ -274,7 +274,7 @@ mod tests {
         let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
         let chunk = [[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8];
         for i in 0..5u64 {
-            let r = e.push(chunk(i * 10, &chunk)).unwrap().unwrap();
+            let r = e.push(chunk_at(i * 10, &chunk)).unwrap().unwrap();
             assert_eq!(r.decision.window, i + 2);
             assert_eq!(r.log_time, i * 10);
         }
@@ -306,7 +306,7 @@ mod tests {
         e.push(pose(1, xs[0])).unwrap();
         let mut t = 2;
         for w in 0..4 {
-            got.extend(e.push(chunk(t, &chunk)).unwrap());
+            got.extend(e.push(chunk_at(t, &chunk)).unwrap());
             t += 1;
             for k in 1..=omega {
                 assert!(e.push(pose(t, xs[w * omega + k])).unwrap().is_none());
@@ -324,7 +324,7 @@ mod tests {
         let mut e = Engine::new(gate("official"), Mode::Observed, None);
         let chunk = [[0.0; 7]; 3];
         e.push(pose(0, 0.0)).unwrap();
-        e.push(chunk(1, &chunk)).unwrap();
+        e.push(chunk_at(1, &chunk)).unwrap();
         e.push(pose(2, 0.1)).unwrap();
         e.push(pose(3, 0.2)).unwrap();
         assert_eq!(e.finish().unwrap(), None);
@@ -352,7 +352,7 @@ mod tests {
     #[test]
     fn empty_chunk_fails_safe() {
         let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
-        let r = e.push(chunk(0, &[])).unwrap().unwrap();
+        let r = e.push(chunk_at(0, &[])).unwrap().unwrap();
         assert_eq!(r.decision.reason, Reason::InvalidInput);
         assert_eq!(r.decision.state, State::Full);
     }
