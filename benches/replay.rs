@@ -24,8 +24,9 @@ use std::io::Cursor;
 use std::sync::Arc;
 use std::time::Duration;
 
+use adp::core::config::Source as Motion;
 use adp::log::{EpisodeWriter, WriterOptions};
-use adp_cli::engine::{Engine, Input, Mode};
+use adp_cli::engine::{Engine, Input, source_name};
 use adp_cli::replay::{Ignore, Setup, Source, replay};
 use criterion::{Criterion, Throughput, criterion_group};
 
@@ -234,9 +235,9 @@ fn bench(c: &mut Criterion) {
             assert_eq!(
                 report.mode,
                 if *mode == "observed" {
-                    Mode::Observed
+                    Motion::Observed
                 } else {
-                    Mode::Commanded
+                    Motion::Commanded
                 }
             );
             g.bench_function(format!("{mode}/{name}"), |b| {
@@ -249,8 +250,8 @@ fn bench(c: &mut Criterion) {
         adp::log::EventReader::new(&logs[1].1[..], &adp::log::ReadOptions::default())
             .unwrap()
             .collect();
-    for (mode, preset) in [(Mode::Observed, "official"), (Mode::Commanded, "paper")] {
-        g.bench_function(format!("loop/{mode}"), |b| {
+    for (mode, preset) in [(Motion::Observed, "official"), (Motion::Commanded, "paper")] {
+        g.bench_function(format!("loop/{}", source_name(mode)), |b| {
             b.iter(|| {
                 let mut engine = Engine::new(adp::core::Gate::preset(preset).unwrap(), mode, None);
                 let mut n = 0u64;

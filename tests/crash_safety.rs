@@ -9,10 +9,11 @@
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
+use adp::core::config::Source;
 use adp::core::{Decision, Gate};
 use adp::log::{EpisodeWriter, EventReader, Input, ReadOptions};
 use adp::synthetic::pick_and_place;
-use adp_cli::engine::{Engine, Mode};
+use adp_cli::engine::Engine;
 
 /// Child: writes the synthetic episode window by window, flushing after each and
 /// printing `flushed <window>`; then sleeps so that the parent can kill it mid-way.
@@ -51,7 +52,7 @@ fn crash_child() {
 fn replay(bytes: &[u8]) -> (Vec<Decision>, bool) {
     let mut reader = EventReader::new(bytes, &ReadOptions::default()).unwrap();
     let gate = Gate::preset("official").unwrap();
-    let mut engine = Engine::new(gate, Mode::Observed, None);
+    let mut engine = Engine::new(gate, Source::Observed, None);
     let mut out = Vec::new();
     for event in reader.by_ref() {
         if let Some(input) = Input::of(&event) {

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::engine::Mode;
+use adp_core::config::Source;
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 
 /// The exit codes, shown in `--help` and in the project's CLI docs.
 pub const EXIT_CODES: &str = "\
@@ -72,8 +73,8 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Source of motion (default: the preset's own when the log has it, else the other).
-    #[arg(long, value_enum)]
-    pub mode: Option<Mode>,
+    #[arg(long, value_parser = source_parser())]
+    pub mode: Option<Source>,
     /// Actions per window (ω) for logs with poses but no action chunks (default: the
     /// log's `omega` metadata).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
@@ -81,11 +82,14 @@ pub struct ReplayArgs {
     /// Topics and fields.
     #[command(flatten)]
     pub topics: TopicArgs,
-    /// Print one JSON object per decision (JSON Lines) instead of the table.
-    #[arg(long, conflicts_with = "csv")]
+    /// How to print the decisions.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+    /// The same as `--format json`.
+    #[arg(long, conflicts_with_all = ["csv", "format"])]
     pub json: bool,
-    /// Print the decisions as CSV instead of the table.
-    #[arg(long)]
+    /// The same as `--format csv`.
+    #[arg(long, conflicts_with = "format")]
     pub csv: bool,
     /// Draw the episode's timeline as an SVG figure (one input file only).
     #[arg(long, value_name = "FILE.svg")]
@@ -112,6 +116,38 @@ pub struct ReplayArgs {
     pub jobs: Option<usize>,
 }
 
+impl ReplayArgs {
+    /// The output format, with `--json` and `--csv` read as `--format json` and
+    /// `--format csv`.
+    pub fn output_format(&self) -> Format {
+        match (self.json, self.csv) {
+            (true, _) => Format::Json,
+            (_, true) => Format::Csv,
+            _ => self.format,
+        }
+    }
+}
+
+/// `--mode`: the config's [`Source`] by name.
+fn source_parser() -> impl TypedValueParser<Value = Source> {
+    PossibleValuesParser::new(["commanded", "observed"]).map(|name| match name.as_str() {
+        "commanded" => Source::Commanded,
+        _ => Source::Observed,
+    })
+}
+
+/// How `replay` prints its decisions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Format {
+    /// A table for people, then a summary.
+    #[default]
+    Table,
+    /// One JSON object per decision (JSON Lines); the audit goes to stderr.
+    Json,
+    /// A header, then one CSV row per decision; the audit goes to stderr.
+    Csv,
+}
+
 /// `adp-cli inspect`.
 #[derive(Debug, Args)]
 pub struct InspectArgs {
@@ -134,6 +170,31 @@ mod tests {
     #[test]
     fn definitions_are_consistent() {
         Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn json_and_csv_are_aliases_of_format() {
+        let format = |args: &[&str]| {
+            let cli = Cli::try_parse_from(["adp-cli", "replay", "a.mcap"].iter().chain(args));
+            cli.map(|c| match c.command {
+                Command::Replay(r) => r.output_format(),
+                Command::Inspect(_) => unreachable!(),
+            })
+        };
+        assert_eq!(format(&[]).unwrap(), Format::Table);
+        assert_eq!(format(&["--format", "table"]).unwrap(), Format::Table);
+        assert_eq!(format(&["--format", "json"]).unwrap(), Format::Json);
+        assert_eq!(format(&["--json"]).unwrap(), Format::Json);
+        assert_eq!(format(&["--format", "csv"]).unwrap(), Format::Csv);
+        assert_eq!(format(&["--csv"]).unwrap(), Format::Csv);
+        for bad in [
+            &["--json", "--csv"][..],
+            &["--json", "--format", "csv"],
+            &["--csv", "--format", "table"],
+            &["--format", "yaml"],
+        ] {
+            assert!(format(bad).is_err(), "{bad:?}");
+        }
     }
 
     #[test]

@@ -22,34 +22,17 @@
 //! The loop allocates nothing per window: chunks are borrowed, the gate reuses its
 //! buffers, and a [`Record`] is a small `Copy` value.
 
+use adp_core::config::Source;
 use adp_core::{Decision, Gate};
 pub use adp_log::Input;
 use adp_log::{Opening, PoseEvent, WindowEnd, WindowSink, Windower, Windowing};
 use anyhow::{Context, Result};
 
-/// Where the gate's motion comes from (SPEC §2).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// Commanded action chunks through forward kinematics (the paper).
-    Commanded,
-    /// Observed end-effector poses (the reference code).
-    Observed,
-}
-
-impl Mode {
-    /// `"commanded"` or `"observed"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Commanded => "commanded",
-            Mode::Observed => "observed",
-        }
-    }
-}
-
-impl std::fmt::Display for Mode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
+/// The name of a source of motion, as `--mode` takes it: `"commanded"` or `"observed"`.
+pub fn source_name(source: Source) -> &'static str {
+    match source {
+        Source::Commanded => "commanded",
+        Source::Observed => "observed",
     }
 }
 
@@ -112,18 +95,18 @@ pub struct Engine {
 #[derive(Debug, Clone)]
 struct Feed {
     gate: Gate,
-    mode: Mode,
+    mode: Source,
     tally: Tally,
     /// The decision the latest input caused (at most one per input).
     record: Option<Record>,
 }
 
 impl Engine {
-    /// A loop around `gate` in `mode`. `poses_only` is `Some(ω)` for an observed replay
+    /// A loop around `gate` fed from `mode`. `poses_only` is `Some(ω)` for an observed replay
     /// of a log that has no chunks.
-    pub fn new(gate: Gate, mode: Mode, poses_only: Option<usize>) -> Self {
+    pub fn new(gate: Gate, mode: Source, poses_only: Option<usize>) -> Self {
         let windowing = match (mode, poses_only) {
-            (Mode::Observed, Some(omega)) => Windowing::BySteps { omega },
+            (Source::Observed, Some(omega)) => Windowing::BySteps { omega },
             _ => Windowing::ByChunks,
         };
         Engine {
@@ -138,7 +121,7 @@ impl Engine {
     }
 
     /// The mode.
-    pub fn mode(&self) -> Mode {
+    pub fn mode(&self) -> Source {
         self.feed.mode
     }
 
@@ -176,7 +159,7 @@ impl Engine {
 
 impl Feed {
     fn observed(&self) -> bool {
-        self.mode == Mode::Observed
+        self.mode == Source::Observed
     }
 
     fn tally_decision(&mut self, d: &Decision) {
@@ -271,7 +254,7 @@ mod tests {
 
     #[test]
     fn commanded_each_chunk_decides() {
-        let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
+        let mut e = Engine::new(gate("paper"), Source::Commanded, None);
         let chunk = [[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8];
         for i in 0..5u64 {
             let r = e.push(chunk_at(i * 10, &chunk)).unwrap().unwrap();
@@ -298,7 +281,7 @@ mod tests {
             }
             expected.push(direct.close_window());
         }
-        let mut e = Engine::new(gate("official"), Mode::Observed, None);
+        let mut e = Engine::new(gate("official"), Source::Observed, None);
         let chunk = [[0.0; 7]; 2];
         let mut got = Vec::new();
         // An earlier pose before the start only: it must not count.
@@ -321,7 +304,7 @@ mod tests {
 
     #[test]
     fn incomplete_last_window_decides_nothing() {
-        let mut e = Engine::new(gate("official"), Mode::Observed, None);
+        let mut e = Engine::new(gate("official"), Source::Observed, None);
         let chunk = [[0.0; 7]; 3];
         e.push(pose(0, 0.0)).unwrap();
         e.push(chunk_at(1, &chunk)).unwrap();
@@ -334,7 +317,7 @@ mod tests {
 
     #[test]
     fn poses_only_windows_of_omega() {
-        let mut e = Engine::new(gate("official"), Mode::Observed, Some(4));
+        let mut e = Engine::new(gate("official"), Source::Observed, Some(4));
         let mut decisions = 0;
         for i in 0..=10u64 {
             if let Some(r) = e.push(pose(i, i as f64 * 0.01)).unwrap() {
@@ -351,7 +334,7 @@ mod tests {
 
     #[test]
     fn empty_chunk_fails_safe() {
-        let mut e = Engine::new(gate("paper"), Mode::Commanded, None);
+        let mut e = Engine::new(gate("paper"), Source::Commanded, None);
         let r = e.push(chunk_at(0, &[])).unwrap().unwrap();
         assert_eq!(r.decision.reason, Reason::InvalidInput);
         assert_eq!(r.decision.state, State::Full);

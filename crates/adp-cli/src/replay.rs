@@ -20,7 +20,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
 
 use crate::audit::{self, Audit, Logged, Replayed, Tolerance};
-use crate::engine::{Engine, Input, Mode, Record, Tally};
+use crate::engine::{Engine, Input, Record, Tally};
 
 /// Events held while the source of motion is not decided yet.
 pub const LOOKAHEAD: usize = 4096;
@@ -87,7 +87,7 @@ pub struct Setup {
     /// How the configuration is named in reports (`official preset`, `config gate.toml`).
     pub gate_label: String,
     /// The source of motion the caller insists on, if any.
-    pub mode: Option<Mode>,
+    pub mode: Option<MotionSource>,
     /// ω for logs with poses but no chunks (else the log's `omega` metadata).
     pub omega: Option<usize>,
     /// Topics and fields.
@@ -112,11 +112,8 @@ impl Setup {
         })
     }
 
-    fn preferred(&self) -> Mode {
-        match self.gate.source {
-            MotionSource::Observed => Mode::Observed,
-            MotionSource::Commanded => Mode::Commanded,
-        }
+    fn preferred(&self) -> MotionSource {
+        self.gate.source
     }
 }
 
@@ -148,7 +145,7 @@ pub struct Start<'a> {
     /// The log's name.
     pub label: &'a str,
     /// The source of motion.
-    pub mode: Mode,
+    pub mode: MotionSource,
     /// `Some(ω)` when an observed replay cuts a chunk-less log into windows of ω steps.
     pub poses_only: Option<usize>,
     /// Why this mode (e.g. "the preset's source" or "the log has no poses").
@@ -235,7 +232,7 @@ impl Integrity {
 #[derive(Debug, Clone)]
 pub struct FileReport {
     /// The source of motion used.
-    pub mode: Mode,
+    pub mode: MotionSource,
     /// `Some(ω)` for a chunk-less observed replay.
     pub poses_only: Option<usize>,
     /// The topics read.
@@ -301,7 +298,7 @@ impl Seen {
 
 #[derive(Debug, Clone, Copy)]
 struct Plan {
-    mode: Mode,
+    mode: MotionSource,
     /// Observed without chunks: cut poses into windows (ω found later).
     poses_only: bool,
     why: &'static str,
@@ -317,34 +314,36 @@ fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
         })
     };
     match setup.mode {
-        Some(Mode::Commanded) => plan(Mode::Commanded, false, "asked for (--mode)"),
-        Some(Mode::Observed) if seen.chunks && seen.poses => {
-            plan(Mode::Observed, false, "asked for (--mode)")
+        Some(MotionSource::Commanded) => plan(MotionSource::Commanded, false, "asked for (--mode)"),
+        Some(MotionSource::Observed) if seen.chunks && seen.poses => {
+            plan(MotionSource::Observed, false, "asked for (--mode)")
         }
-        Some(Mode::Observed) if at_end && seen.poses => plan(
-            Mode::Observed,
+        Some(MotionSource::Observed) if at_end && seen.poses => plan(
+            MotionSource::Observed,
             true,
             "asked for (--mode); the log has no action chunks",
         ),
-        Some(Mode::Observed) => None,
+        Some(MotionSource::Observed) => None,
         None => match setup.preferred() {
-            Mode::Observed if seen.poses && seen.chunks => {
-                plan(Mode::Observed, false, "the config's source")
+            MotionSource::Observed if seen.poses && seen.chunks => {
+                plan(MotionSource::Observed, false, "the config's source")
             }
-            Mode::Commanded if seen.chunks => plan(Mode::Commanded, false, "the config's source"),
+            MotionSource::Commanded if seen.chunks => {
+                plan(MotionSource::Commanded, false, "the config's source")
+            }
             _ if !at_end => None,
-            Mode::Observed if seen.poses => plan(
-                Mode::Observed,
+            MotionSource::Observed if seen.poses => plan(
+                MotionSource::Observed,
                 true,
                 "the config's source; the log has no action chunks",
             ),
-            Mode::Observed if seen.chunks => plan(
-                Mode::Commanded,
+            MotionSource::Observed if seen.chunks => plan(
+                MotionSource::Commanded,
                 false,
                 "the log has no poses for the config's source (observed)",
             ),
-            Mode::Commanded if seen.poses => plan(
-                Mode::Observed,
+            MotionSource::Commanded if seen.poses => plan(
+                MotionSource::Observed,
                 true,
                 "the log has no action chunks for the config's source (commanded)",
             ),
@@ -359,7 +358,7 @@ fn nothing_to_replay(
     setup: &Setup,
     seen: Seen,
 ) -> anyhow::Error {
-    if setup.mode == Some(Mode::Observed) && seen.chunks && !seen.poses {
+    if setup.mode == Some(MotionSource::Observed) && seen.chunks && !seen.poses {
         return anyhow!(
             "nothing to replay in observed mode (--mode observed): the log has action chunks but no poses"
         );
@@ -537,15 +536,15 @@ fn run(
     let tally = *engine.counts();
     if tally.decisions == 0 {
         let mut why = match (plan.mode, omega) {
-            (Mode::Commanded, _) => format!(
+            (MotionSource::Commanded, _) => format!(
                 "no window closed: the log has no action chunks to replay in commanded mode ({} poses)",
                 tally.poses
             ),
-            (Mode::Observed, Some(w)) => format!(
+            (MotionSource::Observed, Some(w)) => format!(
                 "no window closed: {} poses are fewer than one window of ω = {w} steps after a start pose",
                 tally.poses
             ),
-            (Mode::Observed, None) => format!(
+            (MotionSource::Observed, None) => format!(
                 "no window closed: {} chunks and {} poses make no complete window (a pose after each action)",
                 tally.chunks, tally.poses
             ),

@@ -2,7 +2,8 @@
 //! are those of a gate fed, by hand, the windows SPEC §1 cuts.
 #![allow(clippy::unwrap_used)]
 
-use adp_cli::engine::{Engine, Mode, Record};
+use adp_cli::engine::{Engine, Record};
+use adp_core::config::Source;
 use adp_core::{Decision, Gate};
 use adp_log::{ChunkEvent, Event, Input, PoseEvent, Window, Windowing, windows};
 use proptest::prelude::*;
@@ -38,7 +39,7 @@ fn stream() -> impl Strategy<Value = Vec<Event>> {
     )
 }
 
-fn engine(events: &[Event], preset: &str, mode: Mode, poses_only: Option<usize>) -> Vec<Record> {
+fn engine(events: &[Event], preset: &str, mode: Source, poses_only: Option<usize>) -> Vec<Record> {
     let mut e = Engine::new(Gate::preset(preset).unwrap(), mode, poses_only);
     let mut out = Vec::new();
     for ev in events {
@@ -71,12 +72,12 @@ proptest! {
     #[test]
     fn observed_decisions_are_the_windows_fed_to_a_gate(events in stream(), omega in 1usize..5) {
         for preset in ["official", "official-avg", "paper"] {
-            let got = engine(&events, preset, Mode::Observed, None);
+            let got = engine(&events, preset, Source::Observed, None);
             let cut: Vec<Window> = windows(events.clone(), Windowing::ByChunks).collect();
             let want = by_hand(&cut, preset);
             prop_assert_eq!(got.iter().map(|r| r.decision).collect::<Vec<_>>(), want);
 
-            let got = engine(&events, preset, Mode::Observed, Some(omega));
+            let got = engine(&events, preset, Source::Observed, Some(omega));
             let cut: Vec<Window> = windows(events.clone(), Windowing::BySteps { omega }).collect();
             prop_assert_eq!(got.iter().map(|r| r.decision).collect::<Vec<_>>(), by_hand(&cut, preset));
             // A decision is stamped with its window's last pose.
@@ -90,7 +91,7 @@ proptest! {
     #[test]
     fn commanded_decisions_are_one_step_per_chunk(events in stream()) {
         for preset in ["official", "paper"] {
-            let got = engine(&events, preset, Mode::Commanded, None);
+            let got = engine(&events, preset, Source::Commanded, None);
             let mut gate = Gate::preset(preset).unwrap();
             let want: Vec<(u64, Decision)> = events
                 .iter()

@@ -3,9 +3,10 @@
 #![allow(clippy::unwrap_used)]
 
 use adp_cli::audit::{Audit, Logged, Replayed, Tolerance};
-use adp_cli::engine::{Engine, Input, Mode};
+use adp_cli::engine::{Engine, Input};
 use adp_cli::render::{csv, jsonl};
 use adp_core::Gate;
+use adp_core::config::Source;
 use adp_log::PoseEvent;
 
 #[global_allocator]
@@ -81,10 +82,10 @@ fn windows(engine: &mut Engine, audit: &mut Audit, from: usize, windows: usize) 
 #[test]
 fn the_hot_loop_allocates_nothing_per_window() {
     for (preset, mode) in [
-        ("official", Mode::Observed),
-        ("official-avg", Mode::Observed),
-        ("paper", Mode::Commanded),
-        ("official", Mode::Commanded),
+        ("official", Source::Observed),
+        ("official-avg", Source::Observed),
+        ("paper", Source::Commanded),
+        ("official", Source::Commanded),
     ] {
         let mut engine = Engine::new(Gate::preset(preset).unwrap(), mode, None);
         let mut audit = Audit::new(Tolerance::default());
@@ -97,7 +98,7 @@ fn the_hot_loop_allocates_nothing_per_window() {
         let report = audit.finish(false);
         assert!(report.agrees());
         // Observed windows close at the next chunk: the last one is still open.
-        let closed = if mode == Mode::Observed { 2063 } else { 2064 };
+        let closed = if mode == Source::Observed { 2063 } else { 2064 };
         assert_eq!(report.compared, closed);
     }
 }

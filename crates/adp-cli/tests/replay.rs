@@ -20,7 +20,7 @@ fn json_log_observed_matches_an_in_process_gate() {
     let e = episode(1, 40, 8);
     let dir = TempDir::new("json-observed");
     let log = dir.file("ep.mcap", &json_log(&e, &JsonLog::default()));
-    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let lines = json_lines(&r.stdout);
     let expected = observed_decisions(&e, official());
@@ -104,7 +104,7 @@ fn csv_has_the_json_fields() {
     let e = episode(4, 12, 8);
     let dir = TempDir::new("csv");
     let log = dir.file("ep.mcap", &json_log(&e, &JsonLog::default()));
-    let r = run(["replay", log.to_str().unwrap(), "--csv"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "csv"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let mut rows = r.stdout.lines();
     assert_eq!(
@@ -168,7 +168,7 @@ fn invalid_input_is_a_null_delta() {
     e.poses[4 * 3 + 2].0[1] = f64::NAN; // a pose inside window 4
     let dir = TempDir::new("nan");
     let log = dir.file("ep.mcap", &json_log(&e, &JsonLog::default()));
-    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let lines = json_lines(&r.stdout);
     let expected = observed_decisions(&e, official());
@@ -218,7 +218,7 @@ fn poses_only_needs_omega() {
             },
         ),
     );
-    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     assert_eq!(json_lines(&r.stdout).len(), expected.len());
 }
@@ -237,7 +237,7 @@ fn chunks_only_falls_back_to_commanded() {
             },
         ),
     );
-    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let lines = json_lines(&r.stdout);
     for (line, d) in lines.iter().zip(&commanded_decisions(&e, official())) {
@@ -478,7 +478,7 @@ fn a_pose_stamped_with_the_next_chunk_still_ends_its_window() {
     }
     let dir = TempDir::new("same-time");
     let log = dir.file("ep.mcap", &json_log(&e, &JsonLog::default()));
-    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    let r = run(["replay", log.to_str().unwrap(), "--format", "json"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     let lines = json_lines(&r.stdout);
     let expected = observed_decisions(&e, official());

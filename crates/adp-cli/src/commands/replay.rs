@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::audit::Tolerance;
-use crate::cli::ReplayArgs;
+use crate::cli::{Format, ReplayArgs};
 use crate::commands::read_options;
 use crate::cost::{self, Estimate};
 use crate::engine::Record;
@@ -24,14 +24,6 @@ use crate::render::summary::{self, FileRow};
 use crate::render::svg::{self, PlotData};
 use crate::render::table::Table;
 use crate::replay::{self, FileReport, Integrity, Observer, Setup, Source, Start};
-
-/// Output format of the decisions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Format {
-    Table,
-    Json,
-    Csv,
-}
 
 /// Several observers in one.
 struct Tee<'a> {
@@ -172,16 +164,9 @@ fn plan(args: &ReplayArgs) -> Result<Plan> {
             ..Tolerance::default()
         },
     };
-    let format = if args.json {
-        Format::Json
-    } else if args.csv {
-        Format::Csv
-    } else {
-        Format::Table
-    };
     Ok(Plan {
         setup,
-        format,
+        format: args.output_format(),
         model: args.model.clone(),
         ratio,
     })

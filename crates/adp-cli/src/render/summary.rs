@@ -234,7 +234,7 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                     s,
                     "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {}",
                     r.label,
-                    rep.mode.as_str(),
+                    crate::engine::source_name(rep.mode),
                     t.windows_run,
                     t.pruned_run,
                     opt(t.pruned_share(), 3),

@@ -20,7 +20,7 @@ use adp_core::{Reason, State};
 use adp_log::Event;
 use anyhow::Result;
 
-use crate::engine::{Mode, Record};
+use crate::engine::{Record, source_name};
 use crate::replay::{Observer, Start};
 
 /// One closed window: its δ and what it was compared with, and the decision it led to.
@@ -61,7 +61,7 @@ pub struct PlotData {
     pub step_length: Vec<(f64, f64)>,
     /// Windows opened by chunks.
     pub chunks: u64,
-    mode: Option<Mode>,
+    mode: Option<adp_core::config::Source>,
     poses_only: Option<usize>,
     window_omega: usize,
     pose_in_window: usize,
@@ -102,7 +102,7 @@ impl Observer for PlotData {
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_else(|| start.label.to_string());
         self.title = format!("ADP gate decisions: {name}");
-        self.subtitle = format!("{}, {} mode", start.gate_label, start.mode.as_str());
+        self.subtitle = format!("{}, {} mode", start.gate_label, source_name(start.mode));
         self.upper_name = match start.gate.rule {
             RuleKind::Extrema => Some("max"),
             RuleKind::Ema => Some("ema"),

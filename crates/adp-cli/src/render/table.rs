@@ -7,7 +7,9 @@ use std::io::Write;
 
 use anyhow::Result;
 
-use crate::engine::{Mode, Record};
+use adp_core::config::Source;
+
+use crate::engine::Record;
 use crate::render::{describe_gate, describe_kinematics, opt, threshold, threshold_columns};
 use crate::replay::{Observer, Start};
 
@@ -26,14 +28,14 @@ pub fn header(start: &Start<'_>) -> String {
     );
     let topic = |t: &Option<String>| t.clone().unwrap_or_else(|| "(none)".into());
     let mode = match (start.mode, start.poses_only) {
-        (Mode::Commanded, _) => format!(
+        (Source::Commanded, _) => format!(
             "commanded: δ from the chunks ({})",
             describe_kinematics(start.gate)
         ),
-        (Mode::Observed, Some(omega)) => {
+        (Source::Observed, Some(omega)) => {
             format!("observed: δ from the poses, windows of ω = {omega} steps")
         }
-        (Mode::Observed, None) => "observed: δ from the poses, a window per chunk".to_string(),
+        (Source::Observed, None) => "observed: δ from the poses, a window per chunk".to_string(),
     };
     let _ = writeln!(s, "mode    {mode} ({})", start.mode_why);
     let _ = writeln!(
