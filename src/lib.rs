@@ -5,13 +5,14 @@
 //! - [`core`] (`adp-core`): kinematics, motion, gate rules, token scoring and selection,
 //!   and the FLOPs cost model;
 //! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers;
-//! - [`synthetic`]: the bundled synthetic pick-and-place episode;
-//! - [`fuzzing`]: the fuzz harnesses, shared by `fuzz/` and the regression tests.
+//! - [`synthetic`]: the bundled synthetic pick-and-place episode.
+//!
+//! The fuzz harnesses live in `crates/adp-fuzzing`, shared by `fuzz/` and the regression
+//! tests.
 
 pub use adp_core as core;
 pub use adp_log as log;
 
-pub mod fuzzing;
 pub mod synthetic;
 
 /// The README's Rust snippets, compiled and run as doctests so the front door cannot rot.

@@ -1,4 +1,4 @@
-//! The fuzz harnesses (`adp::fuzzing`) as tests: every input the fuzzers kept
+//! The fuzz harnesses (`adp_fuzzing`) as tests: every input the fuzzers kept
 //! (`fuzz/regressions/<target>/`), the bundled example and the conformance files, and
 //! random inputs from proptest, so CI exercises the same code paths without a fuzzer.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
@@ -38,24 +38,24 @@ fn run_corpus(target: &str, harness: fn(&[u8])) -> usize {
 
 #[test]
 fn config_regressions() {
-    run_corpus("config", adp::fuzzing::config);
-    adp::fuzzing::config(br#"{"decision_method": "adjacent", "adjacent_extrema_window": 1}"#);
-    adp::fuzzing::config(b"preset = \"paper\"\ntau = 4294967295\n");
+    run_corpus("config", adp_fuzzing::config);
+    adp_fuzzing::config(br#"{"decision_method": "adjacent", "adjacent_extrema_window": 1}"#);
+    adp_fuzzing::config(b"preset = \"paper\"\ntau = 4294967295\n");
 }
 
 #[test]
 fn gate_regressions() {
-    run_corpus("gate", adp::fuzzing::gate);
+    run_corpus("gate", adp_fuzzing::gate);
 }
 
 #[test]
 fn ros2msg_cdr_regressions() {
-    run_corpus("ros2msg_cdr", adp::fuzzing::ros2msg_cdr);
+    run_corpus("ros2msg_cdr", adp_fuzzing::ros2msg_cdr);
 }
 
 #[test]
 fn mcap_replay_regressions_conformance_files_and_truncations() {
-    run_corpus("mcap_replay", adp::fuzzing::mcap_replay);
+    run_corpus("mcap_replay", adp_fuzzing::mcap_replay);
     let conformance = files(&root().join("../shared/testdata/mcap-conformance"));
     let mcaps: Vec<_> = conformance
         .iter()
@@ -66,12 +66,12 @@ fn mcap_replay_regressions_conformance_files_and_truncations() {
         "conformance files present beside the repository"
     );
     for path in mcaps {
-        adp::fuzzing::mcap_replay(&std::fs::read(path).unwrap());
+        adp_fuzzing::mcap_replay(&std::fs::read(path).unwrap());
     }
     let example = root().join("examples/pick_place.mcap");
     if let Ok(bytes) = std::fs::read(&example) {
         for cut in (0..bytes.len()).step_by(97) {
-            adp::fuzzing::mcap_replay(&bytes[..cut]);
+            adp_fuzzing::mcap_replay(&bytes[..cut]);
         }
     }
 }
@@ -81,7 +81,7 @@ proptest! {
 
     #[test]
     fn gate_survives_random_streams(data in prop::collection::vec(any::<u8>(), 0..2048)) {
-        adp::fuzzing::gate(&data);
+        adp_fuzzing::gate(&data);
     }
 
     #[test]
@@ -91,18 +91,18 @@ proptest! {
         for i in picks {
             data.extend_from_slice(&specials[i].to_le_bytes());
         }
-        adp::fuzzing::gate(&data);
+        adp_fuzzing::gate(&data);
     }
 
     #[test]
     fn config_survives_random_text(text in "[ -~\n]{0,200}") {
-        adp::fuzzing::config(text.as_bytes());
+        adp_fuzzing::config(text.as_bytes());
     }
 
     #[test]
     fn mcap_replay_survives_random_bytes(data in prop::collection::vec(any::<u8>(), 0..4096)) {
         let mut bytes = b"\x89MCAP0\r\n".to_vec();
         bytes.extend_from_slice(&data);
-        adp::fuzzing::mcap_replay(&bytes);
+        adp_fuzzing::mcap_replay(&bytes);
     }
 }

@@ -1,4 +1,4 @@
 #![no_main]
-//! Fuzz target: `adp::fuzzing::config`.
+//! Fuzz target: `adp_fuzzing::config`.
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| adp::fuzzing::config(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| adp_fuzzing::config(data));

@@ -1,4 +1,4 @@
 #![no_main]
-//! Fuzz target: `adp::fuzzing::gate`.
+//! Fuzz target: `adp_fuzzing::gate`.
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| adp::fuzzing::gate(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| adp_fuzzing::gate(data));

@@ -1,4 +1,4 @@
 #![no_main]
-//! Fuzz target: `adp::fuzzing::mcap_replay`.
+//! Fuzz target: `adp_fuzzing::mcap_replay`.
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| adp::fuzzing::mcap_replay(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| adp_fuzzing::mcap_replay(data));

@@ -1,4 +1,4 @@
 #![no_main]
-//! Fuzz target: `adp::fuzzing::ros2msg_cdr`.
+//! Fuzz target: `adp_fuzzing::ros2msg_cdr`.
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| adp::fuzzing::ros2msg_cdr(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| adp_fuzzing::ros2msg_cdr(data));

@@ -1,5 +1,6 @@
 //! Fuzz harnesses: one function per input surface, shared by the cargo-fuzz targets in
-//! `fuzz/` and by the regression and property tests in `tests/fuzz_regressions.rs`.
+//! `fuzz/` and by the regression and property tests in the root's
+//! `tests/fuzz_regressions.rs`.
 //!
 //! Each harness takes arbitrary bytes and must never panic, hang, or break an invariant
 //! of SPEC §4 (it asserts them). See `docs/reliability.md` for how to run the fuzzers.
@@ -9,7 +10,9 @@ use adp_core::{Gate, Reason, State};
 use adp_log::cdr::{CdrPlan, CdrValues};
 use adp_log::path::FieldPath;
 use adp_log::ros2msg::MessageDefinition;
-use adp_log::{EventReader, ReadOptions, WindowCollector, Windowing};
+use std::sync::Arc;
+
+use adp_cli::replay::{Ignore, Setup, Source, replay};
 
 /// Config parsing: the bytes as TOML, as JSON (project and reference formats), and as a
 /// single override of each known key. Errors are fine; panics are not.
@@ -94,49 +97,27 @@ pub fn gate(data: &[u8]) {
     assert_eq!(back.window(), gate.window());
 }
 
-/// MCAP replay of arbitrary bytes: read events, cut windows, feed a gate. Whatever the
-/// bytes, the reader ends with a report, never a panic.
+/// MCAP replay of arbitrary bytes through `adp-cli`'s replay path (read, choose the source
+/// of motion, window, gate, audit), with each preset's source of motion and ω = 8 for logs
+/// without chunks. Whatever the bytes, a report or an error, never a panic; a report's
+/// counts are consistent.
 pub fn mcap_replay(data: &[u8]) {
-    let options = ReadOptions {
-        read_size: 4096,
-        max_record_bytes: 1 << 20,
-        ..ReadOptions::default()
-    };
-    let Ok(mut reader) = EventReader::new(data, &options) else {
-        return;
-    };
-    let mut windower = WindowCollector::new(Windowing::Auto { omega: 8 });
-    let Ok(mut gate) = Gate::preset("official") else {
-        return;
-    };
-    let mut events = 0usize;
-    let feed = |w: adp_log::Window, gate: &mut Gate| {
-        if !w.closed {
+    let bytes: Arc<[u8]> = data.into();
+    for preset in ["official", "paper"] {
+        let Ok(mut setup) = Setup::preset(preset) else {
             return;
-        }
-        if let Some(actions) = &w.actions {
-            let flat: Vec<f64> = actions.iter().flatten().copied().collect();
-            gate.step(&flat).ok();
-        } else {
-            for p in &w.poses {
-                gate.observe(p.position, p.orientation).ok();
-            }
-            gate.close_window();
-        }
-    };
-    for event in reader.by_ref() {
-        events += 1;
-        if let Some(w) = windower.push(&event) {
-            feed(w, &mut gate);
-        }
-        if events > 1_000_000 {
-            break;
-        }
+        };
+        setup.omega = Some(8);
+        setup.read.read_size = 4096;
+        setup.read.max_record_bytes = 1 << 20;
+        let Ok(report) = replay(&Source::Bytes(Arc::clone(&bytes)), &setup, &mut Ignore) else {
+            continue;
+        };
+        let t = report.tally;
+        assert!(t.decisions > 0, "a replay that decided nothing is an error");
+        assert!(t.decisions <= t.windows_run && t.pruned_run <= t.windows_run);
+        assert!(t.invalid + t.resets <= t.decisions);
     }
-    for w in windower.finish() {
-        feed(w, &mut gate);
-    }
-    let _ = reader.report();
 }
 
 /// The ros2msg parser and the CDR decoder: the bytes up to the first NUL are a message
