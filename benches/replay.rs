@@ -28,6 +28,8 @@ use adp::core::config::Source as Motion;
 use adp::log::{EpisodeWriter, WriterOptions};
 use adp_cli::engine::{Engine, Input, source_name};
 use adp_cli::replay::{Ignore, Setup, Source, replay};
+use adp_testkit::cdr::{float64_multiarray, pose_stamped};
+use adp_testkit::ros2::{multiarray_definition, pose_stamped_definition};
 use criterion::{Criterion, Throughput, criterion_group};
 
 const WINDOWS: usize = 10_000;
@@ -79,49 +81,6 @@ fn json_log() -> Vec<u8> {
     w.finish().unwrap().into_inner()
 }
 
-const FLOAT64_MULTI_ARRAY: &str = "MultiArrayLayout layout\nfloat64[] data\n\
-================================================================================\n\
-MSG: std_msgs/MultiArrayLayout\nMultiArrayDimension[] dim\nuint32 data_offset\n\
-================================================================================\n\
-MSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride\n";
-
-const POSE_STAMPED: &str = "std_msgs/Header header\nPose pose\n\
-================================================================================\n\
-MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
-================================================================================\n\
-MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
-================================================================================\n\
-MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
-================================================================================\n\
-MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
-
-/// Little-endian CDR with ROS 2's alignment (relative to the 4-byte header).
-struct Cdr(Vec<u8>);
-
-impl Cdr {
-    fn new() -> Self {
-        Cdr(vec![0, 1, 0, 0])
-    }
-    fn align(&mut self, n: usize) {
-        while (self.0.len() - 4) % n != 0 {
-            self.0.push(0);
-        }
-    }
-    fn u32(&mut self, v: u32) {
-        self.align(4);
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn f64(&mut self, v: f64) {
-        self.align(8);
-        self.0.extend_from_slice(&v.to_le_bytes());
-    }
-    fn string(&mut self, s: &str) {
-        self.u32(s.len() as u32 + 1);
-        self.0.extend_from_slice(s.as_bytes());
-        self.0.push(0);
-    }
-}
-
 fn cdr_log(with_poses: bool) -> Vec<u8> {
     let (chunks, poses) = episode();
     let mut w = mcap::WriteOptions::new()
@@ -134,14 +93,14 @@ fn cdr_log(with_poses: bool) -> Vec<u8> {
         .add_schema(
             "std_msgs/msg/Float64MultiArray",
             "ros2msg",
-            FLOAT64_MULTI_ARRAY.as_bytes(),
+            multiarray_definition("float64").as_bytes(),
         )
         .unwrap();
     let sp = w
         .add_schema(
             "geometry_msgs/msg/PoseStamped",
             "ros2msg",
-            POSE_STAMPED.as_bytes(),
+            pose_stamped_definition().as_bytes(),
         )
         .unwrap();
     let ca = w.add_channel(sa, "/policy/actions", "cdr", &none).unwrap();
@@ -158,14 +117,8 @@ fn cdr_log(with_poses: bool) -> Vec<u8> {
         w.write_to_known_channel(&header, data).unwrap();
     };
     let pose = |t: u64, p: [f64; 3]| {
-        let mut c = Cdr::new();
-        c.u32((t / 1_000_000_000) as u32);
-        c.u32((t % 1_000_000_000) as u32);
-        c.string("world");
-        for v in p.into_iter().chain([0.0, 0.0, 0.0, 1.0]) {
-            c.f64(v);
-        }
-        c.0
+        let (sec, nanosec) = ((t / 1_000_000_000) as i32, (t % 1_000_000_000) as u32);
+        pose_stamped(false, sec, nanosec, "world", p, [0.0, 0.0, 0.0, 1.0])
     };
     let mut t = 0;
     if with_poses {
@@ -173,20 +126,14 @@ fn cdr_log(with_poses: bool) -> Vec<u8> {
     }
     for (i, chunk) in chunks.iter().enumerate() {
         t += 1;
-        let mut c = Cdr::new();
-        c.u32(2);
-        c.string("steps");
-        c.u32(OMEGA as u32);
-        c.u32(OMEGA as u32 * 7);
-        c.string("action");
-        c.u32(7);
-        c.u32(7);
-        c.u32(0);
-        c.u32(OMEGA as u32 * 7);
-        for v in chunk.iter().flatten() {
-            c.f64(*v);
-        }
-        put(&mut w, ca, time(t), &c.0);
+        let dims = [("steps", OMEGA as u32, OMEGA as u32 * 7), ("action", 7, 7)];
+        let data = chunk.as_flattened();
+        put(
+            &mut w,
+            ca,
+            time(t),
+            &float64_multiarray(false, &dims, 0, data),
+        );
         if with_poses {
             for p in &poses[i * OMEGA + 1..=(i + 1) * OMEGA] {
                 t += 1;

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 
 pub mod alloc;
+pub mod cdr;
 pub mod ros2;
 
 /// The conformance directory, beside the repository.
