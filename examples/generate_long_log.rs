@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use adp::log::{ChunkCompression, EpisodeWriter, WriterOptions};
-use adp::synthetic::pick_and_place;
+use adp_testkit::synthetic::pick_and_place;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);

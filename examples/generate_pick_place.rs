@@ -20,7 +20,7 @@ use adp::log::{
     EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState, LoggedThresholds,
     WriterOptions,
 };
-use adp::synthetic::pick_and_place;
+use adp_testkit::synthetic::pick_and_place;
 
 /// Nanoseconds per control step (20 Hz).
 const STEP_NS: u64 = 50_000_000;
@@ -72,7 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .with("omega", episode.omega.to_string())
             .with(
                 "episode",
-                format!("synthetic pick-and-place, seed {seed} (adp::synthetic)"),
+                format!("synthetic pick-and-place, seed {seed} (adp_testkit::synthetic)"),
             ),
     )?;
     let mut gate = Gate::preset("official")?;

@@ -6,7 +6,7 @@
 //! ```
 
 use adp::core::{Decision, Gate};
-use adp::synthetic::pick_and_place;
+use adp_testkit::synthetic::pick_and_place;
 
 fn main() -> Result<(), adp::core::Error> {
     let episode = pick_and_place(7);

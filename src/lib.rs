@@ -4,16 +4,13 @@
 //! benchmarks have one place to import from:
 //! - [`core`] (`adp-core`): kinematics, motion, gate rules, token scoring and selection,
 //!   and the FLOPs cost model;
-//! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers;
-//! - [`synthetic`]: the bundled synthetic pick-and-place episode.
+//! - [`log`] (`adp-log`): the project's MCAP log format, its writer and readers.
 //!
-//! The fuzz harnesses live in `crates/adp-fuzzing`, shared by `fuzz/` and the regression
-//! tests.
+//! The fuzz harnesses live in `crates/adp-fuzzing` (shared by `fuzz/` and the regression
+//! tests), the bundled synthetic episode and the test helpers in `crates/adp-testkit`.
 
 pub use adp_core as core;
 pub use adp_log as log;
-
-pub mod synthetic;
 
 /// The README's Rust snippets, compiled and run as doctests so the front door cannot rot.
 #[doc = include_str!("../README.md")]

@@ -1,4 +1,6 @@
-//! Test support shared by the workspace's test suites: the MCAP conformance files that
+//! Test support shared by the workspace's test suites and examples: the bundled synthetic
+//! pick-and-place episode ([`synthetic`]), a CDR encoder ([`cdr`]), ROS 2 message
+//! definitions ([`ros2`]), the MCAP conformance files that
 //! live beside the repository (`../shared/testdata/mcap-conformance`), their rebuilding
 //! from the record lists that come with them, and a counting allocator ([`alloc`]).
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // test support
@@ -12,6 +14,7 @@ use serde_json::Value;
 pub mod alloc;
 pub mod cdr;
 pub mod ros2;
+pub mod synthetic;
 
 /// The conformance directory, beside the repository.
 pub fn conformance_dir() -> PathBuf {

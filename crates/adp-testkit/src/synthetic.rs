@@ -9,7 +9,7 @@
 //! simulator's controller tracks its targets.
 //!
 //! ```
-//! let episode = adp::synthetic::pick_and_place(7);
+//! let episode = adp_testkit::synthetic::pick_and_place(7);
 //! assert_eq!(episode.poses.len(), 1 + episode.chunks.len() * episode.omega);
 //! assert_eq!(episode.phases.first(), Some(&"reach"));
 //! ```
