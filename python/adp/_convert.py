@@ -33,8 +33,8 @@ def _torch_to_numpy(obj: Any, dtype: str) -> Any:
         return None
     target = getattr(torch, dtype)
     tensor = obj.detach()
-    if tensor.is_complex():
-        return obj  # rejected below with the other complex inputs
+    if tensor.is_complex():  # rejected below with the other complex inputs
+        return tensor.cpu().resolve_conj().numpy()
     if tensor.device.type != "cpu" or tensor.dtype != target:
         tensor = tensor.to(device="cpu", dtype=target)
     return tensor.numpy()

@@ -187,9 +187,19 @@ class TinyVLA:
         return x.reshape(-1, PATCH * PATCH * 3) @ self.patch_proj
 
 
-def forward(vla: TinyVLA, seq: torch.Tensor, position_ids: torch.Tensor | None) -> torch.Tensor:
+def forward(
+    vla: TinyVLA,
+    seq: torch.Tensor,
+    position_ids: torch.Tensor | None,
+    attention_mask: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """The LLM forward. With position ids that keep the original positions, pass the
+    attention mask too: without one (and without a cache), transformers would read each
+    gap in the ids as the start of a new packed sequence."""
     with torch.no_grad():
-        return vla.model(inputs_embeds=seq, position_ids=position_ids).last_hidden_state
+        return vla.model(
+            inputs_embeds=seq, position_ids=position_ids, attention_mask=attention_mask
+        ).last_hidden_state
 
 
 # === The loop ==========================================================================
@@ -272,16 +282,14 @@ def main() -> None:
             )
             t2 = time.perf_counter()
             seq = torch.cat([bos, kept.embeddings, text, actions_in])[None]
-            forward(vla, seq, kept.position_ids)
+            forward(vla, seq, kept.position_ids, kept.attention_mask)
             t3 = time.perf_counter()
             state = "pruned" if kept.pruned else "full"
             timings[state].append(t3 - t2)
             timings[f"step_{state}"].append(t3 - t0)
             if kept.pruned:
                 timings["select"].append(t2 - t1)
-                last["pruned"] = (seq, kept.position_ids)
-            else:
-                last["full"] = (seq, None)
+            last[state] = (seq, kept.position_ids, kept.attention_mask)
 
             # --- execute the chunk open-loop, observing the arm after each action ------
             chunk = expert.chunk(scene)
@@ -334,9 +342,9 @@ def main() -> None:
         b: list[float] = []
         for _ in range(15):
             for name, xs in (("full", a), ("pruned", b)):
-                seq, pos = last[name]
+                seq, pos, mask = last[name]
                 t = time.perf_counter()
-                forward(vla, seq, pos)
+                forward(vla, seq, pos, mask)
                 xs.append(time.perf_counter() - t)
         speedup = statistics.median(a) / statistics.median(b)
         row("A/B (15 alternated), full", a)

@@ -217,7 +217,7 @@ def test_vision_selector_caches_queries_and_keeps_positions() -> None:
         36,
         37,
     ]
-    # cached: a different text with the same ids reuses the query
+    # token ids at layer 0 are the text's content (its embeddings): served from the cache
     again = sel.select(vision, text * 2.0, token_ids=ids)
     assert again.indices is not None
     assert torch.equal(again.indices, first.indices)
@@ -245,7 +245,9 @@ def test_pruned_forward_runs_on_sdpa_without_attentions() -> None:
     assert out.position_ids is not None
     seq = torch.cat([bos, out.embeddings, text], dim=1)
     with torch.no_grad():
-        hidden = model(inputs_embeds=seq, position_ids=out.position_ids).last_hidden_state
+        hidden = model(
+            inputs_embeds=seq, position_ids=out.position_ids, attention_mask=out.attention_mask
+        ).last_hidden_state
     assert hidden.shape == (1, 1 + 8 + 6, HIDDEN)
     assert torch.isfinite(hidden).all()
 

@@ -337,7 +337,9 @@ pub struct Config {
 }
 
 /// The reference implementation's config keys that the gate and selector read.
-pub const REFERENCE_KEYS: [&str; 11] = [
+pub const REFERENCE_KEYS: [&str; 13] = [
+    "qk_keep_enabled",
+    "use_dynamic_visual_strategy",
     "decision_method",
     "adjacent_extrema_window",
     "adjacent_last_state",
@@ -430,11 +432,24 @@ impl Config {
     /// The reference implementation's JSON config: its keys mean what they mean there,
     /// keys it lacks take its own defaults (`decision_method = "avg"`, τ = 3, …), and keys
     /// its code ignores are accepted and reported in [`Config::notes`].
+    ///
+    /// The two switches of the reference's evaluation loop:
+    /// - `use_dynamic_visual_strategy` (default `true`): the gate decides each window;
+    ///   the loop then overwrites `qk_keep_enabled` with the gate's state before every
+    ///   chunk, so `qk_keep_enabled` has no effect (and is noted);
+    /// - `use_dynamic_visual_strategy = false` is static: every forward pruned when
+    ///   `qk_keep_enabled` (default `true`), none when not. The gate becomes the
+    ///   `always` (initial state pruned, no reset) or the `never` baseline, and the
+    ///   motion keys it then ignores are noted.
+    ///
+    /// `qk_keep_ratio ≥ 1` prunes nothing (the reference's `qk_keep_ratio < 1` guard): it
+    /// is read as 1.
     pub fn from_reference(map: &Map<String, Value>) -> Result<Self> {
         let mut gate = GateConfig::preset("official")?;
         gate.rule = RuleKind::Ema; // the reference's default decision_method is "avg"
         let mut selector = SelectorSettings::default();
         let mut notes = Vec::new();
+        let (mut enabled, mut dynamic) = (true, true);
         let note = |notes: &mut Vec<Note>, key: &str, message: String| {
             notes.push(Note {
                 key: key.to_string(),
@@ -445,6 +460,12 @@ impl Config {
             let bad =
                 |expected: &str| Error::Config(format!("{key}: expected {expected}, got {value}"));
             match key.as_str() {
+                "qk_keep_enabled" => {
+                    enabled = as_bool(value).ok_or_else(|| bad("a boolean"))?;
+                }
+                "use_dynamic_visual_strategy" => {
+                    dynamic = as_bool(value).ok_or_else(|| bad("a boolean"))?;
+                }
                 "decision_method" => {
                     let s = value.as_str().ok_or_else(|| bad("a string"))?;
                     if s == "avg" {
@@ -519,7 +540,9 @@ impl Config {
                         as_u32(value).ok_or_else(|| bad("a non-negative integer"))?;
                 }
                 "qk_keep_ratio" => {
-                    selector.ratio = value.as_f64().ok_or_else(|| bad("a number"))?;
+                    let ratio = value.as_f64().ok_or_else(|| bad("a number"))?;
+                    // ρ ≥ 1 keeps every token, as the reference's `< 1` guard does.
+                    selector.ratio = if ratio >= 1.0 { 1.0 } else { ratio };
                 }
                 "qk_keep_split" => {
                     selector.split = Some(
@@ -551,6 +574,7 @@ impl Config {
                 ),
             }
         }
+        switches(map, enabled, dynamic, &mut gate, &mut notes);
         gate.validate()?;
         validate_selector(&selector)?;
         Ok(Config {
@@ -558,6 +582,82 @@ impl Config {
             selector,
             notes,
         })
+    }
+}
+
+/// The reference's gate keys: what static pruning (or no pruning) leaves without effect.
+const REFERENCE_GATE_KEYS: [&str; 8] = [
+    "decision_method",
+    "adjacent_extrema_window",
+    "adjacent_last_state",
+    "initial_state",
+    "delta_method",
+    "min_delta_pos",
+    "limit_consecutive_pruned_enabled",
+    "limit_max_consecutive_pruned",
+];
+
+/// The reference's selector keys: what turning pruning off leaves without effect.
+const REFERENCE_SELECTOR_KEYS: [&str; 3] = ["qk_keep_ratio", "qk_keep_split", "qk_layer"];
+
+/// Applies `qk_keep_enabled` and `use_dynamic_visual_strategy` as the reference's loop
+/// does (see [`Config::from_reference`]) and notes the keys they leave without effect.
+fn switches(
+    map: &Map<String, Value>,
+    enabled: bool,
+    dynamic: bool,
+    gate: &mut GateConfig,
+    notes: &mut Vec<Note>,
+) {
+    let mut note = |key: &str, message: &str| {
+        notes.push(Note {
+            key: key.to_string(),
+            message: message.to_string(),
+        });
+    };
+    if dynamic {
+        if map.contains_key("qk_keep_enabled") {
+            note(
+                "qk_keep_enabled",
+                "the reference's loop sets it from the gate's state before every chunk while \
+                 use_dynamic_visual_strategy is true (no effect)",
+            );
+        }
+        return;
+    }
+    let (rule, initial, message) = if enabled {
+        (
+            RuleKind::Always,
+            State::Pruned,
+            "use_dynamic_visual_strategy is false: static pruning, every forward pruned \
+             (no effect)",
+        )
+    } else {
+        (
+            RuleKind::Never,
+            State::Full,
+            "use_dynamic_visual_strategy and qk_keep_enabled are false: no forward is \
+             pruned (no effect)",
+        )
+    };
+    *gate = GateConfig {
+        rule,
+        initial_state: initial,
+        cold_start: 0,
+        reset: false,
+        ..gate.clone()
+    };
+    for key in REFERENCE_GATE_KEYS {
+        if map.contains_key(key) {
+            note(key, message);
+        }
+    }
+    if !enabled {
+        for key in REFERENCE_SELECTOR_KEYS {
+            if map.contains_key(key) {
+                note(key, message);
+            }
+        }
     }
 }
 

@@ -664,6 +664,120 @@ fn initial_state_alone_does_not_make_a_reference_config() {
     );
 }
 
+/// The keys of a config's notes, in order.
+fn noted(c: &Config) -> Vec<&str> {
+    c.notes.iter().map(|n| n.key.as_str()).collect()
+}
+
+/// Every window's state: window 1, then the decision after each of `n` windows.
+fn run_states(c: &Config, n: usize) -> Vec<State> {
+    let mut g = Gate::new(c.gate.clone()).unwrap();
+    let mut out = vec![g.state()];
+    // alternating motion: the extrema and EMA rules would answer both ways
+    out.extend((0..n).map(|i| g.decide(Some(if i % 2 == 0 { 0.3 } else { 0.01 })).state));
+    out
+}
+
+#[test]
+fn reference_switches_dynamic_static_and_off() {
+    // Dynamic (the reference's default): the gate decides; the loop overwrites
+    // qk_keep_enabled with the gate's state, so the key has no effect either way.
+    let dynamic = Config::from_json_str(
+        r#"{"qk_keep_enabled": false, "use_dynamic_visual_strategy": true,
+            "decision_method": "adjacent"}"#,
+    )
+    .unwrap();
+    assert_eq!(dynamic.gate, GateConfig::preset("official").unwrap());
+    assert_eq!(noted(&dynamic), vec!["qk_keep_enabled"]);
+    assert!(dynamic.notes[0].message.contains("gate's state"));
+    let unset = Config::from_json_str(r#"{"decision_method": "adjacent"}"#).unwrap();
+    assert_eq!(unset.gate, dynamic.gate);
+    assert!(unset.notes.is_empty());
+    let states = run_states(&dynamic, 8);
+    assert!(states.contains(&P) && states.contains(&F), "{states:?}");
+
+    // Static: every window pruned from window 1 on, no reset, whatever the motion; the
+    // gate keys it then ignores are noted, the selector's are not.
+    let r#static = Config::from_json_str(
+        r#"{"use_dynamic_visual_strategy": false, "decision_method": "adjacent",
+            "limit_max_consecutive_pruned": 3, "initial_state": 0, "qk_keep_ratio": 0.5}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            r#static.gate.rule,
+            r#static.gate.initial_state,
+            r#static.gate.reset
+        ),
+        (RuleKind::Always, P, false)
+    );
+    assert_eq!(run_states(&r#static, 8), vec![P; 9]);
+    assert_eq!(
+        noted(&r#static),
+        vec![
+            "decision_method",
+            "initial_state",
+            "limit_max_consecutive_pruned"
+        ]
+    );
+    assert_eq!(r#static.selector.ratio, 0.5);
+    let explicit =
+        Config::from_json_str(r#"{"use_dynamic_visual_strategy": 0, "qk_keep_enabled": 1}"#)
+            .unwrap();
+    assert_eq!(explicit.gate, r#static.gate);
+    assert!(explicit.notes.is_empty(), "{:?}", explicit.notes);
+
+    // Off: no window pruned; the selector's keys are noted too.
+    let off = Config::from_json_str(
+        r#"{"use_dynamic_visual_strategy": false, "qk_keep_enabled": false,
+            "qk_keep_ratio": 0.5, "qk_layer": 0, "delta_method": "net"}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        (off.gate.rule, off.gate.initial_state),
+        (RuleKind::Never, F)
+    );
+    assert_eq!(run_states(&off, 8), vec![F; 9]);
+    assert_eq!(
+        noted(&off),
+        vec!["delta_method", "qk_keep_ratio", "qk_layer"]
+    );
+    assert!(
+        off.notes
+            .iter()
+            .all(|n| n.message.contains("no forward is pruned"))
+    );
+
+    // A switch must be a boolean (or 0/1), as every other flag.
+    let err = Config::from_json_str(r#"{"use_dynamic_visual_strategy": "no"}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("use_dynamic_visual_strategy"), "{err}");
+    // Either switch alone marks a reference config.
+    assert!(adp_core::config::is_reference(
+        serde_json::json!({"qk_keep_enabled": true})
+            .as_object()
+            .unwrap()
+    ));
+}
+
+#[test]
+fn reference_keep_ratio_of_one_or_more_prunes_nothing() {
+    for ratio in ["1", "1.0", "1.5", "40"] {
+        let c = Config::from_json_str(&format!(r#"{{"qk_keep_ratio": {ratio}}}"#)).unwrap();
+        assert_eq!(c.selector.ratio, 1.0, "{ratio}");
+        assert!(c.notes.is_empty());
+    }
+    let below = Config::from_json_str(r#"{"qk_keep_ratio": 0.999}"#).unwrap();
+    assert_eq!(below.selector.ratio, 0.999);
+    for bad in ["0", "-0.5"] {
+        assert!(Config::from_json_str(&format!(r#"{{"qk_keep_ratio": {bad}}}"#)).is_err());
+    }
+    // The project's own format keeps ρ in (0, 1].
+    assert!(Config::from_toml_str("[selector]\nratio = 1.5").is_err());
+    assert!(Config::from_toml_str("[selector]\nratio = 1.0").is_ok());
+}
+
 #[test]
 fn overrides_one_key_at_a_time() {
     let mut c = GateConfig::preset("official").unwrap();

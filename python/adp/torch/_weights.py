@@ -1,0 +1,314 @@
+"""The scoring layer's weights (SPEC §5) read from a Hugging Face decoder layer.
+
+Each known layer type belongs to a *family* that says how its attention logits are
+formed before the rotary embedding:
+
+- ``llama`` (Llama, Mistral, Mixtral, Qwen2): ``n(x) = γ ⊙ x / sqrt(mean(x²) + ε)``,
+  ``q = W_Q·n(x) + b_Q``, ``k = W_K·n(x) + b_K``;
+- ``qwen3`` (Qwen3, Qwen3-MoE): the same, then a per-head RMSNorm of width ``d`` on
+  each query head and each key head (``q_norm``, ``k_norm``);
+- ``gemma`` (Gemma, Gemma 2): the gain is ``1 + w``;
+- ``gemma3`` (Gemma 3): ``(1 + w)`` gains, and per-head ``q_norm``/``k_norm`` with
+  ``(1 + w)`` gains.
+
+Gemma models scale the token embeddings by ``√D`` (in the model's dtype). In
+transformers 5 that happens in the embedding module (``…ScaledWordEmbedding``), so the
+states a caller passes as ``inputs_embeds`` reach layer 0 as they are; earlier versions
+multiplied ``inputs_embeds`` inside the model's forward, so that layer 0 saw them
+times ``√D``. :meth:`LayerWeights.from_layer` tells the two apart by the layer's
+own modeling module and sets ``input_scale`` to match, so that the states to score are
+always the ``inputs_embeds`` as passed.
+
+The logit scale is the attention module's own ``scaling`` (``1/√d``, or Gemma 2's
+``query_pre_attn_scalar^(-1/2)``). Any other layer type is refused with an error
+naming it: an unknown layer is never scored approximately.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from typing import Any, Optional
+
+import torch
+
+from adp._errors import InputTypeError, InvalidValueError, ShapeError
+from adp.torch._checks import as_f32, check_eps, shape
+
+__all__ = ["FAMILIES", "LAYER_TYPES", "LayerWeights"]
+
+#: What each family's layers compute: the norm's gain offset (``γ = offset + w``),
+#: whether the attention has per-head ``q_norm``/``k_norm``, and whether the model
+#: scales its token embeddings by ``√D``.
+FAMILIES: dict[str, dict[str, Any]] = {
+    "llama": {"gain_offset": 0.0, "head_norms": False, "embed_scale": False},
+    "qwen3": {"gain_offset": 0.0, "head_norms": True, "embed_scale": False},
+    "gemma": {"gain_offset": 1.0, "head_norms": False, "embed_scale": True},
+    "gemma3": {"gain_offset": 1.0, "head_norms": True, "embed_scale": True},
+}
+
+#: The decoder layer classes adp knows (by class name, subclasses included), by family.
+LAYER_TYPES: dict[str, str] = {
+    "LlamaDecoderLayer": "llama",
+    "MistralDecoderLayer": "llama",
+    "MixtralDecoderLayer": "llama",
+    "Qwen2DecoderLayer": "llama",
+    "Qwen3DecoderLayer": "qwen3",
+    "Qwen3MoeDecoderLayer": "qwen3",
+    "GemmaDecoderLayer": "gemma",
+    "Gemma2DecoderLayer": "gemma",
+    "Gemma3DecoderLayer": "gemma3",
+}
+
+
+def _family_of(layer: torch.nn.Module) -> Optional[str]:
+    for cls in type(layer).__mro__:
+        family = LAYER_TYPES.get(cls.__name__)
+        if family is not None:
+            return family
+    return None
+
+
+def _positive(name: str, value: float) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0.0):
+        raise InvalidValueError(f"{name}: must be finite and > 0, got {value}")
+    return v
+
+
+@dataclasses.dataclass(frozen=True)
+class LayerWeights:
+    """The weights of the scoring layer (SPEC §5), as tensors of the model.
+
+    ``w_q`` ``(N_h·d, D)`` and ``w_k`` ``(N_kv·d, D)`` in ``nn.Linear`` layout, optional
+    biases ``b_q`` ``(N_h·d,)`` and ``b_k`` ``(N_kv·d,)``, the input RMSNorm's weight
+    ``norm_weight`` ``(D,)`` and ``eps`` (``None``: states used as given), and the head
+    geometry. Query head ``h`` reads key head ``h // (N_h/N_kv)``.
+
+    The norm's gain is ``γ = norm_offset + norm_weight`` (Gemma: ``1 + w``). ``q_norm``
+    and ``k_norm`` ``(d,)`` are per-head RMSNorm weights applied to every query and key
+    head (Qwen3, Gemma 3) with ``head_norm_eps`` and gain ``head_norm_offset + w``.
+    ``scaling`` is the logit scale (``None``: ``1/√d``); ``input_scale`` multiplies the
+    states before the norm (Gemma's ``√D`` at layer 0); ``layer_index`` is the layer's
+    index in the model, when known.
+    """
+
+    w_q: torch.Tensor
+    w_k: torch.Tensor
+    heads: int
+    kv_heads: int
+    b_q: Optional[torch.Tensor] = None
+    b_k: Optional[torch.Tensor] = None
+    norm_weight: Optional[torch.Tensor] = None
+    eps: float = 1e-6
+    norm_offset: float = 0.0
+    q_norm: Optional[torch.Tensor] = None
+    k_norm: Optional[torch.Tensor] = None
+    head_norm_eps: float = 1e-6
+    head_norm_offset: float = 0.0
+    scaling: Optional[float] = None
+    input_scale: float = 1.0
+    layer_index: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        for name in ("w_q", "w_k", "b_q", "b_k", "norm_weight", "q_norm", "k_norm"):
+            t = getattr(self, name)
+            if t is None:
+                continue
+            if not isinstance(t, torch.Tensor):
+                raise InputTypeError(f"{name}: expected a torch tensor, got {type(t).__name__}")
+            if not t.is_floating_point():
+                raise InputTypeError(f"{name}: expected floating-point weights, got {t.dtype}")
+            if t.device != self.w_q.device:
+                raise InputTypeError(
+                    f"{name}: expected a tensor on {self.w_q.device} (with w_q), got {t.device}"
+                )
+        if self.w_q.dim() != 2 or self.w_k.dim() != 2:
+            raise ShapeError(
+                f"w_q, w_k: expected 2-D weights (N_h·d, D), (N_kv·d, D), "
+                f"got {shape(self.w_q)} and {shape(self.w_k)}"
+            )
+        for name in ("heads", "kv_heads"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise InputTypeError(f"{name}: expected an integer, got {type(v).__name__}")
+        q_out, hidden = self.w_q.shape
+        if self.heads <= 0 or q_out % self.heads:
+            raise ShapeError(
+                f"w_q: expected a width divisible by heads = {self.heads}, got {q_out}"
+            )
+        if self.kv_heads <= 0 or self.heads % self.kv_heads:
+            raise InvalidValueError(
+                f"heads: kv_heads ({self.kv_heads}) must divide heads ({self.heads})"
+            )
+        d = q_out // self.heads
+        if tuple(self.w_k.shape) != (self.kv_heads * d, hidden):
+            raise ShapeError(
+                f"w_k: expected shape ({self.kv_heads * d}, {hidden}) (N_kv·d, D), "
+                f"got {shape(self.w_k)}"
+            )
+        for name, t, n in (
+            ("b_q", self.b_q, q_out),
+            ("b_k", self.b_k, self.kv_heads * d),
+            ("norm_weight", self.norm_weight, hidden),
+            ("q_norm", self.q_norm, d),
+            ("k_norm", self.k_norm, d),
+        ):
+            if t is not None and tuple(t.shape) != (n,):
+                raise ShapeError(f"{name}: expected shape ({n},), got {shape(t)}")
+        check_eps("eps", self.eps)
+        check_eps("head_norm_eps", self.head_norm_eps)
+        for name in ("norm_offset", "head_norm_offset"):
+            if not math.isfinite(float(getattr(self, name))):
+                raise InvalidValueError(f"{name}: must be finite, got {getattr(self, name)}")
+        if self.scaling is not None:
+            _positive("scaling", self.scaling)
+        _positive("input_scale", self.input_scale)
+        if self.layer_index is not None and (
+            isinstance(self.layer_index, bool)
+            or not isinstance(self.layer_index, int)
+            or self.layer_index < 0
+        ):
+            raise InvalidValueError(
+                f"layer_index: expected a non-negative integer or None, got {self.layer_index!r}"
+            )
+
+    @property
+    def hidden(self) -> int:
+        """Hidden size ``D``."""
+        return int(self.w_q.shape[1])
+
+    @property
+    def head_dim(self) -> int:
+        """Head width ``d``."""
+        return int(self.w_q.shape[0]) // self.heads
+
+    @property
+    def logit_scale(self) -> float:
+        """The factor of ``q·k`` in an attention logit: ``scaling``, or ``1/√d``."""
+        return float(self.scaling) if self.scaling is not None else self.head_dim**-0.5
+
+    @property
+    def linear_keys(self) -> bool:
+        """Whether ``k`` is linear in ``n(x_v)`` (no per-head ``k_norm``), so that the
+        fused one-pass score of SPEC §5 is exact."""
+        return self.k_norm is None
+
+    def gain(self) -> Optional[torch.Tensor]:
+        """The input norm's gain ``γ = norm_offset + norm_weight`` in ``float32``."""
+        if self.norm_weight is None:
+            return None
+        g = as_f32(self.norm_weight)
+        return g + self.norm_offset if self.norm_offset else g
+
+    @classmethod
+    def from_layer(
+        cls,
+        layer: torch.nn.Module,
+        *,
+        family: Optional[str] = None,
+        input_scale: Optional[float] = None,
+    ) -> LayerWeights:
+        """Reads a Hugging Face decoder layer of a known type (:data:`LAYER_TYPES`:
+        Llama, Mistral, Mixtral, Qwen2, Qwen3, Qwen3-MoE, Gemma, Gemma 2, Gemma 3):
+        ``input_layernorm``, ``self_attn.q_proj``/``k_proj`` (with their biases, if
+        any), ``q_norm``/``k_norm`` where the family has them, the head width
+        ``self_attn.head_dim``, the logit scale ``self_attn.scaling`` and the layer's
+        index ``self_attn.layer_idx``; the head counts follow from the projections'
+        shapes.
+
+        Any other type raises :class:`adp.InputTypeError` naming it; ``family``
+        (a key of :data:`FAMILIES`) reads a layer of another type that computes its
+        logits as that family does (a fork, a renamed class). ``input_scale``
+        overrides the scale applied to the states before the norm (default: ``√D`` in
+        the weights' dtype at layer 0 of a Gemma model whose forward scales its
+        ``inputs_embeds``, else 1)."""
+        kind = type(layer).__name__
+        if family is None:
+            family = _family_of(layer)
+            if family is None:
+                raise InputTypeError(
+                    f"layer: adp does not know the decoder layer type {kind}; known types: "
+                    f"{', '.join(LAYER_TYPES)} (a layer that computes its attention logits "
+                    "as one of them: pass family=...)"
+                )
+        elif family not in FAMILIES:
+            raise InvalidValueError(
+                f"family: expected one of {', '.join(FAMILIES)}, got {family!r}"
+            )
+        traits = FAMILIES[family]
+        try:
+            attn: Any = layer.self_attn
+            q_proj: Any = attn.q_proj
+            k_proj: Any = attn.k_proj
+        except AttributeError as e:
+            raise InputTypeError(
+                f"layer: expected a decoder layer with self_attn.q_proj and self_attn.k_proj, "
+                f"got {kind}"
+            ) from e
+        config = getattr(attn, "config", None)
+        head_dim = getattr(attn, "head_dim", None) or getattr(config, "head_dim", None)
+        if head_dim is None:
+            if config is None:
+                raise InputTypeError(f"layer: {kind}.self_attn has neither head_dim nor a config")
+            head_dim = int(q_proj.out_features) // int(config.num_attention_heads)
+        head_dim = int(head_dim)
+        q_norm: Any = getattr(attn, "q_norm", None)
+        k_norm: Any = getattr(attn, "k_norm", None)
+        if traits["head_norms"] != (q_norm is not None or k_norm is not None):
+            has = "has" if q_norm is not None or k_norm is not None else "lacks"
+            raise InputTypeError(
+                f"layer: {kind}.self_attn {has} per-head q_norm/k_norm, which the "
+                f"{family} family does {'not have' if has == 'has' else 'have'}"
+            )
+        if traits["head_norms"] and (q_norm is None or k_norm is None):
+            raise InputTypeError(f"layer: {kind}.self_attn needs both q_norm and k_norm")
+        norm: Any = getattr(layer, "input_layernorm", None)
+        for name, module in (("input_layernorm", norm), ("q_norm", q_norm), ("k_norm", k_norm)):
+            if module is None:
+                continue
+            if "RMSNorm" not in type(module).__name__ or getattr(module, "bias", None) is not None:
+                raise InputTypeError(
+                    f"layer: {kind}.{name} is a {type(module).__name__}, not an RMSNorm"
+                )
+        index = getattr(attn, "layer_idx", None)
+        if input_scale is None:
+            input_scale = 1.0
+            if traits["embed_scale"] and index == 0 and not _scales_in_embedding(layer):
+                # the model's `inputs_embeds * normalizer`, the normalizer in its dtype
+                dtype = norm.weight.dtype if norm is not None else q_proj.weight.dtype
+                input_scale = float(torch.tensor(q_proj.in_features**0.5, dtype=dtype))
+        offset = float(traits["gain_offset"])
+        scaling = getattr(attn, "scaling", None)
+        return cls(
+            w_q=q_proj.weight,
+            w_k=k_proj.weight,
+            heads=int(q_proj.out_features) // head_dim,
+            kv_heads=int(k_proj.out_features) // head_dim,
+            b_q=getattr(q_proj, "bias", None),
+            b_k=getattr(k_proj, "bias", None),
+            norm_weight=None if norm is None else norm.weight,
+            eps=_norm_eps(norm),
+            norm_offset=offset,
+            q_norm=None if q_norm is None else q_norm.weight,
+            k_norm=None if k_norm is None else k_norm.weight,
+            head_norm_eps=_norm_eps(q_norm),
+            head_norm_offset=offset if q_norm is not None else 0.0,
+            scaling=None if scaling is None else float(scaling),
+            input_scale=float(input_scale),
+            layer_index=None if index is None else int(index),
+        )
+
+
+def _scales_in_embedding(layer: torch.nn.Module) -> bool:
+    """Whether the layer's modeling module scales embeddings in its embedding module
+    (a ``…ScaledWordEmbedding`` class) rather than in the model's forward."""
+    module = sys.modules.get(type(layer).__module__)
+    return any(name.endswith("ScaledWordEmbedding") for name in dir(module))
+
+
+def _norm_eps(norm: Any) -> float:
+    if norm is None:
+        return 1e-6
+    return float(getattr(norm, "variance_epsilon", getattr(norm, "eps", 1e-6)))
