@@ -56,7 +56,7 @@ def main() -> None:
         hidden, heads, kv, d, text_len, vision_len, calls, repeats = 64, 8, 2, 16, 9, 64, 5, 3
     else:
         hidden, heads, kv, d, text_len, vision_len = 4096, 32, 8, 128, 35, 512
-        calls, repeats = (20, 15) if device.type == "cpu" else (200, 15)
+        calls, repeats = (3, 7) if device.type == "cpu" else (200, 15)
     g = torch.Generator().manual_seed(0)
 
     def t(*shape: int, scale: float = 1.0) -> torch.Tensor:

@@ -42,3 +42,9 @@ def test_overhead_script(tmp_path: Path) -> None:
     out = run("python/bench/overhead.py", "--quick", "--json", str(tmp_path / "o.json"))
     assert "adp.Gate.step" in out
     assert (tmp_path / "o.json").exists()
+
+
+def test_exact_keys_script() -> None:
+    pytest.importorskip("torch")
+    out = run("python/bench/exact_keys.py", "--quick")
+    assert "exact keys (per-head k_norm)" in out
