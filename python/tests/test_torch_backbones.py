@@ -60,8 +60,10 @@ def _model(name: str, model_cls: str = "", **extra: Any) -> Callable[[], Any]:
 MODELS: dict[str, Callable[[], Any]] = {
     "llama": _model("Llama"),
     "mistral": _model("Mistral"),
+    "mixtral": _model("Mixtral", num_local_experts=2, num_experts_per_tok=1),
     "qwen2": _model("Qwen2"),
     "qwen3": _model("Qwen3"),
+    "qwen3_moe": _model("Qwen3Moe", num_experts=2, num_experts_per_tok=1, moe_intermediate_size=32),
     "gemma": _model("Gemma"),
     "gemma2": _model("Gemma2", query_pre_attn_scalar=24),
     "gemma3": _model("Gemma3Text", "Gemma3TextModel", query_pre_attn_scalar=24),
@@ -69,7 +71,9 @@ MODELS: dict[str, Callable[[], Any]] = {
 FAMILY = {
     "llama": "llama",
     "mistral": "llama",
+    "mixtral": "llama",
     "qwen2": "llama",
+    "qwen3_moe": "qwen3",
     "qwen3": "qwen3",
     "gemma": "gemma",
     "gemma2": "gemma",
