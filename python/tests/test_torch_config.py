@@ -164,6 +164,7 @@ def test_the_query_cache_never_serves_a_stale_query() -> None:
     q1 = sel.query(text, token_ids=ids)
     assert sel.query(text.clone(), token_ids=ids) is q1
     assert sel.query(text, token_ids=ids.tolist()) is q1  # a list of ids is the same key
+    assert sel.query(text, token_ids=ids.numpy()) is q1  # and so is a NumPy array
     assert sel.query(text, token_ids=torch.arange(1, 8).unsqueeze(0)) is not q1
     # ... but not at a layer > 0, where the states depend on the vision tokens
     deep = at.VisionSelector(model.layers[2], ratio=0.5)

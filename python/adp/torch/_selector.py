@@ -8,6 +8,7 @@ from collections import OrderedDict
 from collections.abc import Hashable, Sequence
 from typing import Any, Optional, Union
 
+import numpy as np
 import torch
 
 from adp._errors import InputTypeError, InvalidValueError, ShapeError
@@ -58,6 +59,8 @@ class Selection:
 def _is_token_ids(token_ids: Any) -> bool:
     if isinstance(token_ids, torch.Tensor):
         return not (token_ids.is_floating_point() or token_ids.is_complex())
+    if isinstance(getattr(token_ids, "dtype", None), np.dtype):  # a NumPy array of ids
+        return bool(token_ids.dtype.kind in "iu")
     if isinstance(token_ids, (list, tuple)) and token_ids:
         flat = token_ids
         while flat and isinstance(flat[0], (list, tuple)):
@@ -70,6 +73,8 @@ def _ids_key(token_ids: Any) -> Hashable:
     if isinstance(token_ids, torch.Tensor):
         # .tolist() of a tensor on an accelerator waits for it: pass CPU ids (the
         # tokenizer's output before `.to(device)`) or a list.
+        return ("ids", tuple(token_ids.shape), tuple(token_ids.reshape(-1).tolist()))
+    if isinstance(token_ids, np.ndarray):
         return ("ids", tuple(token_ids.shape), tuple(token_ids.reshape(-1).tolist()))
     flat = token_ids
     dims = [len(flat)]
