@@ -762,6 +762,44 @@ fn reference_switches_dynamic_static_and_off() {
 }
 
 #[test]
+fn the_published_reference_config_notes_exactly_its_unread_keys() {
+    // `prune_v2_config.json` as the reference's README publishes it.
+    let c = Config::from_json_str(
+        r#"{"qk_keep_enabled": true, "qk_layer": 0, "qk_keep_ratio": 0.75,
+            "qk_keep_split": [0.4, 0.6], "qk_log_topk": 16, "qk_debug": false,
+            "task_suite_name": "libero_spatial", "use_dynamic_visual_strategy": true,
+            "decision_method": "adjacent", "adjacent_variant": "extrema",
+            "adjacent_extrema_window": 3, "adjacent_lookback": 2, "initial_state": 0,
+            "delta_method": "net", "L_eff": 0.15, "min_delta_pos": 0.0, "min_delta_rot": 0.0,
+            "hysteresis_up": 0.0, "hysteresis_down": 0.0, "tol_equal": 0.0}"#,
+    )
+    .unwrap();
+    assert_eq!(c.gate, GateConfig::preset("official").unwrap());
+    assert_eq!(
+        (c.selector.ratio, c.selector.split.clone(), c.selector.layer),
+        (0.75, Some(vec![0.4, 0.6]), 0)
+    );
+    let mut keys = noted(&c);
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        vec![
+            "L_eff",
+            "adjacent_lookback",
+            "adjacent_variant",
+            "hysteresis_down",
+            "hysteresis_up",
+            "min_delta_rot",
+            "qk_debug",
+            "qk_keep_enabled",
+            "qk_log_topk",
+            "task_suite_name",
+            "tol_equal",
+        ]
+    );
+}
+
+#[test]
 fn reference_keep_ratio_of_one_or_more_prunes_nothing() {
     for ratio in ["1", "1.0", "1.5", "40"] {
         let c = Config::from_json_str(&format!(r#"{{"qk_keep_ratio": {ratio}}}"#)).unwrap();
