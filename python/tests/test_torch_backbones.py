@@ -97,7 +97,8 @@ def naive_scores(layer: Any, text: Any, vision: Any) -> Any:
             q, k = attn.q_norm(q), attn.k_norm(k)
     q, k = q.double().transpose(-2, -3), k.double().transpose(-2, -3)  # (..., H, T, d)
     k = k.repeat_interleave(q.shape[-3] // k.shape[-3], dim=-3)
-    logits = q @ k.transpose(-1, -2) * attn.scaling  # (..., H, T, V)
+    scaling = getattr(attn, "scaling", d**-0.5)  # transformers 4.x Llama: no attribute
+    logits = q @ k.transpose(-1, -2) * scaling  # (..., H, T, V)
     return logits.mean(dim=(-3, -2))
 
 
@@ -174,10 +175,13 @@ def test_an_input_scale_is_the_norm_of_the_scaled_states() -> None:
     """A model that multiplies ``inputs_embeds`` by ``√D`` in its forward (Gemma before
     transformers 5): scoring the unscaled states with ``input_scale`` is scoring the
     scaled ones; transformers 5 scales in the embedding module, so layer 0 gets 1."""
-    layer = MODELS["gemma"]().layers[0]
+    model = MODELS["gemma"]()
+    layer = model.layers[0]
     w = at.LayerWeights.from_layer(layer)
-    assert w.input_scale == 1.0  # transformers 5: the scale sits in the embedding module
     alpha = float(torch.tensor(HIDDEN**0.5, dtype=torch.float32))
+    in_embedding = "ScaledWordEmbedding" in type(model.embed_tokens).__name__
+    assert w.input_scale == (1.0 if in_embedding else alpha)
+    w = at.LayerWeights(**{**w.__dict__, "input_scale": 1.0})
     assert at.LayerWeights.from_layer(layer, input_scale=alpha).input_scale == alpha
     scaled = at.LayerWeights(**{**w.__dict__, "input_scale": alpha})
     text, vision = states(8, 9, HIDDEN), states(9, 40, HIDDEN)

@@ -15,6 +15,11 @@ transformers = pytest.importorskip("transformers")
 
 import adp.torch as at  # noqa: E402
 
+try:
+    from transformers import masking_utils
+except ImportError:  # transformers 4.x
+    masking_utils = None
+
 HIDDEN = 64
 PREFIX, VISION, TEXT = 1, 32, 7  # [BOS, 2 views of 16 patches, the instruction]
 SUFFIX = TEXT
@@ -89,9 +94,9 @@ def test_pruned_forward_is_the_masked_full_forward(name: str, attn: str, use_cac
         cols = kept.position_ids[s][real]
         err = (got[s][real] - want[s, cols]).abs().max().item()
         assert err < 1e-5, f"sample {s}: {err}"
-    # Position ids alone, without a cache, read each gap as a new packed sequence: the
-    # reason the mask comes with them.
-    if not use_cache:
+    # Position ids alone, without a cache, read each gap as a new packed sequence
+    # (transformers 5): the reason the mask comes with them.
+    if not use_cache and hasattr(masking_utils, "find_packed_sequence_indices"):
         with torch.no_grad():
             wrong = model(
                 inputs_embeds=torch.cat([bos, kept.embeddings, text], 1)[:1],
