@@ -455,16 +455,10 @@ impl Sink for EventSink {
         };
         let ch = &mut self.channels[i];
         ch.report.messages += 1;
-        let Some((role, decoder)) = &mut ch.binding else {
+        let Some((_, decoder)) = &mut ch.binding else {
             return;
         };
-        match decoder.decode(
-            *role,
-            t,
-            data,
-            &mut self.conventions,
-            &mut self.conventions_done,
-        ) {
+        match decoder.decode(t, data, &mut self.conventions, &mut self.conventions_done) {
             Ok(event) => {
                 ch.report.decoded += 1;
                 self.reorder.push(event);

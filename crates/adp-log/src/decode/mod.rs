@@ -205,7 +205,11 @@ fn make_decoder(
             if role == Role::Decisions {
                 return Err("decisions are read from adp.GateDecision JSON messages only".into());
             }
-            let d = ros2::decoder(role, s.name, s.data, field)?;
+            let wanted = match role {
+                Role::Actions => ros2::Wanted::Actions,
+                _ => ros2::Wanted::Poses,
+            };
+            let d = ros2::decoder(wanted, s.name, s.data, field)?;
             Ok(Decoder::Cdr(Box::new(d)))
         }
         other => Err(format!(
@@ -225,10 +229,9 @@ pub(crate) enum Decoder {
 }
 
 impl Decoder {
-    /// Decodes one message of a channel bound to `role`.
+    /// Decodes one message of the channel.
     pub(crate) fn decode(
         &mut self,
-        role: Role,
         log_time: u64,
         data: &[u8],
         conventions: &mut ChunkConventions,
@@ -240,7 +243,7 @@ impl Decoder {
             Decoder::JsonDecision => json::decision(log_time, data),
             Decoder::JsonFieldChunk(path) => json::field_chunk(log_time, data, path),
             Decoder::JsonFieldPose(path) => json::field_pose(log_time, data, path),
-            Decoder::Cdr(d) => d.decode(log_time, data, role),
+            Decoder::Cdr(d) => d.decode(log_time, data),
         }
     }
 }

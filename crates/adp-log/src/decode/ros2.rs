@@ -3,7 +3,6 @@
 //! chunk (`MultiArray` layout or a flat array) or a pose (`Pose`-like message, or 3 or 7
 //! numbers).
 
-use super::Role;
 use super::layout::{pose_from_numbers, rows_from_layout};
 use crate::cdr::{self, CdrPlan, CdrValues, Target};
 use crate::error::{DecodeError, Error, Result};
@@ -11,10 +10,19 @@ use crate::event::{ChunkEvent, Event, PoseEvent};
 use crate::path::FieldPath;
 use crate::ros2msg::{ArrayKind, BaseType, MessageDefinition, MessageType};
 
-/// The decoder of a CDR channel bound to `role`, from its `ros2msg` definition (`name`,
-/// `text`) and the caller's field path. The error is the reason the channel is unreadable.
+/// What a CDR channel provides.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Wanted {
+    /// Action chunks.
+    Actions,
+    /// Poses.
+    Poses,
+}
+
+/// The decoder of a CDR channel, from its `ros2msg` definition (`name`, `definition`) and
+/// the caller's field path. The error is the reason the channel is unreadable.
 pub(super) fn decoder(
-    role: Role,
+    wanted: Wanted,
     name: &str,
     definition: &[u8],
     field: Option<&FieldPath>,
@@ -24,9 +32,9 @@ pub(super) fn decoder(
     let def = MessageDefinition::parse(name, text).map_err(|e| e.to_string())?;
     let root = FieldPath::root();
     let path = field.unwrap_or(&root);
-    match role {
-        Role::Actions => cdr_actions(&def, path),
-        _ => cdr_poses(&def, path),
+    match wanted {
+        Wanted::Actions => cdr_actions(&def, path),
+        Wanted::Poses => cdr_poses(&def, path),
     }
     .map_err(|e| e.to_string())
 }
@@ -207,16 +215,12 @@ fn pose_requests(
 }
 
 impl CdrDecoder {
-    pub(super) fn decode(
-        &mut self,
-        log_time: u64,
-        data: &[u8],
-        role: Role,
-    ) -> Result<Event, DecodeError> {
+    /// Decodes one message.
+    pub(super) fn decode(&mut self, log_time: u64, data: &[u8]) -> Result<Event, DecodeError> {
         self.plan.decode(data, &mut self.vals)?;
         let v = &self.vals;
-        match (&self.map, role) {
-            (CdrMap::MultiArray, _) => {
+        match &self.map {
+            CdrMap::MultiArray => {
                 let offset = v.get(2).first().copied().unwrap_or(0.0);
                 let actions = rows_from_layout(v.get(0), v.get(1), offset, v.get(3))?;
                 Ok(Event::Chunk(ChunkEvent {
@@ -225,7 +229,7 @@ impl CdrDecoder {
                     actions,
                 }))
             }
-            (CdrMap::Flat, _) => {
+            CdrMap::Flat => {
                 let actions = rows_from_layout(&[], &[], 0.0, v.get(0))?;
                 Ok(Event::Chunk(ChunkEvent {
                     log_time,
@@ -233,7 +237,7 @@ impl CdrDecoder {
                     actions,
                 }))
             }
-            (CdrMap::Pose { orientation }, _) => {
+            CdrMap::Pose { orientation } => {
                 let one = |i: usize| v.get(i).first().copied().unwrap_or(f64::NAN);
                 let position = [one(0), one(1), one(2)];
                 let orientation = orientation.then(|| [one(3), one(4), one(5), one(6)]);
@@ -244,7 +248,7 @@ impl CdrDecoder {
                     orientation,
                 }))
             }
-            (CdrMap::Numbers, _) => {
+            CdrMap::Numbers => {
                 let (position, orientation) = pose_from_numbers(v.get(0))?;
                 Ok(Event::Pose(PoseEvent {
                     log_time,
