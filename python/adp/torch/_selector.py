@@ -14,7 +14,7 @@ import torch
 from adp._errors import InputTypeError, InvalidValueError, ShapeError
 from adp.torch._checks import check_count, check_mask, check_ratio, check_states, shape
 from adp.torch._query import TorchQuery
-from adp.torch._select import Split, Views, _views, quotas, select
+from adp.torch._select import Split, Views, _views, position_ids, quotas, select
 from adp.torch._weights import LayerWeights
 
 __all__ = ["Selection", "VisionSelector"]
@@ -342,8 +342,6 @@ def _sequence(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``position_ids`` and ``attention_mask`` ``(B, prefix + k + suffix)`` of the sequence
     ``[prefix, vision[indices], suffix]`` whose original is ``[prefix, vision, suffix]``."""
-    from adp.torch._select import position_ids
-
     if not (isinstance(positions, (tuple, list)) and len(positions) == 2):
         raise InputTypeError(f"positions: expected (prefix, suffix), got {positions!r}")
     prefix = check_count("positions[0] (prefix)", positions[0])
