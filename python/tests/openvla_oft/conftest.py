@@ -64,6 +64,9 @@ def upstream(tmp_path_factory: pytest.TempPathFactory) -> SimpleNamespace:
         reason = _environment()
     if reason:
         pytest.skip(reason)
+    # One thread: these models are tiny, and on a machine whose cores are busy a second
+    # thread makes each small kernel wait (ten times slower than one thread there).
+    torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("openvla-oft")
     shutil.copytree(UPSTREAM, root / "src")
     src = root / "src"
