@@ -165,8 +165,10 @@ class Attachment:
         self.pruned_forwards = 0
         self._signatures = signatures
         self._local = threading.local()
-        # (object, attribute, had it in its __dict__, the value there, our wrapper)
-        self._patches: list[tuple[Any, str, bool, Any, Callable[..., Any]]] = []
+        # (object, attribute, had it in its __dict__, the value there, our wrapper); the
+        # object and the wrapper (whose closure holds the model's bound methods) by weak
+        # reference, so that a model dropped while attached is freed.
+        self._patches: list[tuple[weakref.ref[Any], str, bool, Any, weakref.ref[Any]]] = []
 
     # --- state -----------------------------------------------------------------------
 
@@ -218,7 +220,8 @@ class Attachment:
 
     def _patch(self, obj: Any, name: str, wrapper: Callable[..., Any]) -> None:
         had = name in vars(obj)
-        self._patches.append((obj, name, had, vars(obj).get(name), wrapper))
+        entry = (weakref.ref(obj), name, had, vars(obj).get(name), weakref.ref(wrapper))
+        self._patches.append(entry)
         object.__setattr__(obj, name, wrapper)
 
     def detach(self) -> None:
@@ -226,13 +229,17 @@ class Attachment:
         attributes; the class and the files were never touched). Idempotent."""
         if not self._patches:
             return
-        for obj, name, _, _, wrapper in self._patches:
-            if vars(obj).get(name) is not wrapper:
+        for ref, name, _, _, wrapper in self._patches:
+            obj = ref()
+            if obj is not None and vars(obj).get(name) is not wrapper():
                 raise InvalidValueError(
                     f"{name}: replaced on {_name(obj)} after adp attached to it; restore "
                     "that change first, then detach"
                 )
-        for obj, name, had, value, _ in reversed(self._patches):
+        for ref, name, had, value, _ in reversed(self._patches):
+            obj = ref()
+            if obj is None:
+                continue
             if had:
                 object.__setattr__(obj, name, value)
             else:

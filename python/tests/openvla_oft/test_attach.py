@@ -361,6 +361,22 @@ def test_detach_restores_the_instance(model: Any) -> None:
         del model.predict_action
 
 
+def test_a_model_dropped_while_attached_is_freed(
+    ov: SimpleNamespace, upstream: SimpleNamespace
+) -> None:
+    import gc
+    import weakref
+
+    model = ov.build(upstream, seed=5)
+    handle = openvla_oft.attach(model)
+    ref = weakref.ref(model)
+    del model
+    gc.collect()
+    assert ref() is None
+    assert handle.model is None
+    handle.detach()  # nothing left to restore
+
+
 def test_detach_refuses_to_drop_a_later_patch(model: Any) -> None:
     handle = openvla_oft.attach(model)
     ours = model._process_vision_features
