@@ -38,9 +38,10 @@ model computes exactly what it computes unattached.
 from __future__ import annotations
 
 import inspect
+import math
 import threading
 import weakref
-from collections.abc import Hashable, Sequence
+from collections.abc import Sequence
 from typing import Any, Callable, Optional, Union
 
 import numpy as np
@@ -194,9 +195,9 @@ class Attachment:
 
     @property
     def pruned(self) -> bool:
-        """Whether the next ``predict_action`` call prunes (the gate's state for the
-        window about to run)."""
-        return self.enabled and self.gate.pruned
+        """Whether the next ``predict_action`` call prunes: the gate's state for the
+        window about to run is ``pruned`` (and ρ < 1: ρ ≥ 1 keeps every patch)."""
+        return self.enabled and self.ratio < 1.0 and self.gate.pruned
 
     def views(self) -> list[int]:
         """The view sizes ``[P] * C`` the model's vision backbone reports now."""
@@ -206,6 +207,8 @@ class Attachment:
     def kept(self) -> int:
         """How many patches a pruned call keeps, ``k = Σ_c k_c`` (SPEC §6)."""
         views = self.views()
+        if self.ratio >= 1.0:
+            return sum(views)
         return sum(at.quotas(sum(views), self.ratio, views, self.split, self.selector.rounding))
 
     def clear_cache(self) -> None:
@@ -320,8 +323,8 @@ class Attachment:
                     "score against"
                 )
             self.selector.views = views
-            key = _query_key(call.input_ids, text)
-            selection = self.selector.select(patches, text, token_ids=key)
+            ids = _token_ids(call.input_ids)
+            selection = self.selector.select(patches, text, token_ids=ids)
             call.indices, call.scores = selection.indices, selection.scores
             self.pruned_forwards += 1
             return selection.embeddings
@@ -427,17 +430,16 @@ def _check_split(split: Split, views: int) -> None:
         )
 
 
-def _query_key(input_ids: Any, text: torch.Tensor) -> Hashable:
-    """The query cache's key: the content of the call's token ids (copied to the host:
-    upstream's ``predict_action`` already waits for the device on them), and the text
-    states' device and dtype."""
+def _token_ids(input_ids: Any) -> torch.Tensor:
+    """The query cache's key: the call's token ids, whose content (copied to the host:
+    upstream's ``predict_action`` already waits for the device on them) determines the
+    text states at layer 0."""
     if not isinstance(input_ids, torch.Tensor):
         raise InputTypeError(
             "input_ids: expected the prompt's token ids as a tensor, got "
             f"{type(input_ids).__name__}"
         )
-    ids = tuple(int(i) for i in input_ids.reshape(-1).tolist())
-    return ("input_ids", tuple(input_ids.shape), ids, str(text.device), str(text.dtype))
+    return input_ids
 
 
 def _settings(
@@ -463,6 +465,12 @@ def _settings(
         ratio = settings.get("ratio")
     if ratio is None:
         ratio = 0.75  # the reference's qk_keep_ratio default (SPEC §4)
+    if isinstance(ratio, bool) or not isinstance(ratio, (int, float)):
+        raise InputTypeError(f"ratio: expected a number, got {type(ratio).__name__}")
+    if not (math.isfinite(ratio) and ratio > 0.0):
+        raise InvalidValueError(
+            f"ratio: must be finite and > 0 (ρ ≥ 1 keeps every patch), got {ratio}"
+        )
     if split is None:
         split = settings.get("split")
     enabled = settings.get("enabled", True) is not False
@@ -483,8 +491,9 @@ def attach(
     ``gate``: the :class:`adp.Gate` deciding each call (default ``adp.Gate("official")``);
     or ``config``: a config file or dict read by :meth:`adp.Gate.from_config` (the
     reference's ``prune_v2_config.json`` as it is, or adp's TOML/JSON), which also gives
-    the keep ratio and the view split. ``ratio`` (ρ in (0, 1]) and ``split`` (view
-    weights, ``[0.4, 0.6]`` or ``"0.4:0.6"``) given here override the gate's or config's.
+    the keep ratio and the view split. ``ratio`` (ρ > 0; ρ ≥ 1 keeps every patch, as the
+    reference's ``qk_keep_ratio < 1`` guard does) and ``split`` (view weights, ``[0.4,
+    0.6]`` or ``"0.4:0.6"``) given here override the gate's or config's.
     The views are the model's cameras: ``vision_backbone.get_num_images_in_input()``
     views of ``get_num_patches()`` patches, read at each call. ``positions``:
     ``"compact"`` (the reference: the shortened sequence numbered ``0 … S'−1``) or
@@ -504,7 +513,8 @@ def attach(
             "handle first"
         )
     gate, ratio, split, enabled = _settings(gate, config, ratio, split)
-    selector = at.VisionSelector(layer, ratio=ratio, split=split)
+    selector = at.VisionSelector(layer, ratio=min(ratio, 1.0), split=split)
+    selector.ratio = ratio
     handle = Attachment(model, backbone, selector, gate, positions, signatures, enabled)
     views = handle.views()
     _check_split(split, len(views))

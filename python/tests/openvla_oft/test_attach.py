@@ -108,14 +108,16 @@ def test_full_gate_and_ratio_one_change_nothing(
         (adp.Gate("official"), 0.5, "compact"),  # the first window is full
         (pruned_gate(), 1.0, "compact"),
         (pruned_gate(), 1.0, "original"),
+        (pruned_gate(), 0.999, "original"),  # pruned, and k = round(0.999·98) = 98
     ):
         with openvla_oft.attach(model, gate=gate, ratio=ratio, positions=positions) as handle:
             actions, hidden = ov.predict(model, heads, head, proprio, **inp)
             assert handle.forwards == 1
-            assert handle.pruned_forwards == int(gate.pruned)
-            if gate.pruned:
+            if ratio < 1 and gate.pruned:  # scored and selected, every patch kept
+                assert handle.pruned_forwards == 1
                 assert handle.last_indices.tolist() == [list(range(2 * ov.PATCHES))]
-            else:
+            else:  # full, or ρ = 1: nothing to drop
+                assert handle.pruned_forwards == 0
                 assert handle.last_indices is None
         assert np.array_equal(actions, want_actions), (gate.state, ratio, positions)
         assert torch.equal(hidden, want_hidden)
@@ -399,8 +401,12 @@ def test_errors(ov: SimpleNamespace, model: Any, heads: SimpleNamespace) -> None
         openvla_oft.attach(model, gate=adp.Gate(), config={"qk_keep_ratio": 0.5})
     with pytest.raises(adp.ConfigError, match=r"layer: .* is 2"):
         openvla_oft.attach(model, config={"qk_keep_ratio": 0.5, "qk_layer": 2})
-    with pytest.raises(adp.InvalidValueError, match="ratio"):
-        openvla_oft.attach(model, ratio=1.5)
+    for ratio in (0.0, -0.5, float("nan")):
+        with pytest.raises(adp.InvalidValueError, match="ratio: must be finite and > 0"):
+            openvla_oft.attach(model, ratio=ratio)
+    with openvla_oft.attach(model, gate=pruned_gate(), ratio=1.5) as handle:
+        assert not handle.pruned  # ρ ≥ 1 keeps every patch
+        assert handle.kept() == 2 * ov.PATCHES
     with pytest.raises(adp.InvalidValueError, match=r"split: 3 view weights .* 2 camera views"):
         openvla_oft.attach(model, split=[0.2, 0.3, 0.5])
     model.vision_backbone.set_num_images_in_input(1)
