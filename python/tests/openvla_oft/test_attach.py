@@ -293,9 +293,9 @@ def test_queries_are_cached_by_the_instructions_token_ids(
     built = []
     build = at.TorchQuery.build
 
-    def counting(text: Any, weights: Any) -> Any:
+    def counting(text: Any, *args: Any, **kwargs: Any) -> Any:
         built.append(text.shape)
-        return build(text, weights)
+        return build(text, *args, **kwargs)
 
     monkeypatch.setattr(at.TorchQuery, "build", staticmethod(counting))
     a, b = (5190, 701, 278), (3638, 278, 701)  # same length, other words
