@@ -25,10 +25,12 @@ from adp._adp import (
     EpisodeLogger,
     Gate,
     Query,
+    Replay,
     __version__,
     flops,
     flops_model,
     keep_count,
+    replay,
     score,
     score_hidden,
     select,
@@ -54,11 +56,13 @@ __all__ = [
     "InvalidValueError",
     "LogError",
     "Query",
+    "Replay",
     "ShapeError",
     "__version__",
     "flops",
     "flops_model",
     "keep_count",
+    "replay",
     "score",
     "score_hidden",
     "select",
@@ -68,9 +72,10 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    # `adp.torch` is imported on first use, so that `import adp` needs no torch.
-    if name == "torch":
+    # `adp.torch` and `adp.fleet` are imported on first use, so that `import adp` needs
+    # neither torch nor anything of a fleet's.
+    if name in ("torch", "fleet"):
         import importlib
 
-        return importlib.import_module("adp.torch")
+        return importlib.import_module(f"adp.{name}")
     raise AttributeError(f"module 'adp' has no attribute {name!r}")

@@ -1,7 +1,7 @@
 """Type stubs of adp's Rust extension (checked against it by ``mypy.stubtest``)."""
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Literal, Optional, Union, final
 
 import numpy as np
@@ -12,7 +12,10 @@ __all__ = [
     "EpisodeLogger",
     "Gate",
     "Query",
+    "Replay",
     "__version__",
+    "cli_main",
+    "failed_report",
     "flops",
     "flops_model",
     "keep_count",
@@ -20,6 +23,7 @@ __all__ = [
     "score_hidden",
     "select",
     "select_batch",
+    "task_totals",
     "view_quotas",
 ]
 
@@ -281,3 +285,44 @@ def flops(
 
 def flops_model(name: str = "openvla-oft-7b") -> dict[str, Any]:
     """A cost-model preset's model description."""
+
+_Source = Union[str, os.PathLike[str], bytes, bytearray, memoryview, Any]
+
+def replay(
+    source: _Source,
+    *,
+    preset: str = "official",
+    config: Union[str, os.PathLike[str], dict[str, Any], None] = None,
+    mode: Optional[Literal["commanded", "observed"]] = None,
+    omega: Optional[int] = None,
+    actions_topic: Optional[str] = None,
+    pose_topic: Optional[str] = None,
+    decision_topic: Optional[str] = None,
+    field: Union[str, Sequence[str], Mapping[str, str], None] = None,
+    model: str = "openvla-oft-7b",
+    ratio: Optional[float] = None,
+    tolerance: float = 1e-09,
+    no_audit: bool = False,
+    label: Optional[str] = None,
+) -> Replay: ...
+@final
+class Replay:
+    @property
+    def decisions(self) -> list[Decision]: ...
+    @property
+    def log_times(self) -> list[int]: ...
+    @property
+    def initial_state(self) -> _State: ...
+    @property
+    def report(self) -> dict[str, Any]: ...
+    @property
+    def outcome(self) -> Literal["success", "mismatch", "damaged"]: ...
+    @property
+    def exit_code(self) -> int: ...
+    def to_numpy(self) -> dict[str, npt.NDArray[Any]]: ...
+    def to_arrow(self) -> Any: ...
+    def __len__(self) -> int: ...
+
+def cli_main(argv: Sequence[str]) -> int: ...
+def failed_report(path: str, error: str) -> dict[str, Any]: ...
+def task_totals(episodes: Iterable[Mapping[str, Any]]) -> dict[str, Any]: ...

@@ -59,3 +59,18 @@ def adp_cli() -> Path:
         if exe and Path(exe).name.startswith("adp-cli"):
             return Path(exe)
     pytest.fail("cargo built no adp-cli executable")
+
+
+@pytest.fixture(scope="session")
+def episodes() -> Any:
+    """The test episodes' generators (``episodes.py`` beside this file; the tests import
+    the installed package only, so helpers are loaded by path)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "adp_test_episodes", Path(__file__).with_name("episodes.py")
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -111,6 +111,11 @@ pub struct ReplayArgs {
     /// Do not audit the decisions the log holds.
     #[arg(long)]
     pub no_audit: bool,
+    /// Write one JSON object per input file to FILE (JSON Lines): windows, γ, the FLOPs
+    /// estimate, the audit's verdict and first divergence, how the file ended and what was
+    /// skipped; a file that could not be replayed gets a row with its error.
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
     /// Files replayed at once (default: one per core).
     #[arg(long, short = 'j', value_name = "N")]
     pub jobs: Option<usize>,

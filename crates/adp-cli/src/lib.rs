@@ -9,7 +9,10 @@
 //! - [`audit`]: logged decisions against replayed ones, window by window;
 //! - [`render`]: table, JSON Lines, CSV, SVG figure, summaries;
 //! - [`cost`]: the FLOPs estimate of a replay (SPEC §7);
-//! - [`cli`] and [`commands`]: the command line; `main.rs` maps [`Outcome`]s to exit codes.
+//! - [`episode`]: one replayed episode as a row of a fleet's table, and totals per task;
+//! - [`cli`] and [`commands`]: the command line; [`run`] (in [`entry`]) is the whole of
+//!   `adp-cli`, called by the binary and by the `adp-py` wheel's `adp-cli` command, and
+//!   maps [`Outcome`]s to exit codes.
 //!
 //! ```
 //! use adp_cli::replay::{Ignore, Setup, Source, replay};
@@ -34,8 +37,11 @@ pub mod cli;
 pub mod commands;
 pub mod cost;
 pub mod engine;
+pub mod entry;
+pub mod episode;
 pub mod outcome;
 pub mod render;
 pub mod replay;
 
+pub use entry::run;
 pub use outcome::Outcome;

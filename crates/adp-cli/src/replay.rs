@@ -25,6 +25,27 @@ use crate::engine::{Engine, Input, Record, Tally};
 /// Events held while the source of motion is not decided yet.
 pub const LOOKAHEAD: usize = 4096;
 
+/// Opens a stream of a log's bytes from its start (called again when the replay reads the
+/// log a second time).
+pub type OpenFn = dyn Fn() -> std::io::Result<Box<dyn Read + Send>> + Send + Sync;
+
+/// A named stream a replay opens itself (a caller's file object, a network stream, ...).
+#[derive(Clone)]
+pub struct Opener {
+    /// How the stream is named in reports.
+    pub label: String,
+    /// Opens it from the log's start.
+    pub open: Arc<OpenFn>,
+}
+
+impl std::fmt::Debug for Opener {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Opener")
+            .field("label", &self.label)
+            .finish()
+    }
+}
+
 /// Where a log's bytes come from.
 #[derive(Debug, Clone)]
 pub enum Source {
@@ -32,6 +53,8 @@ pub enum Source {
     Path(PathBuf),
     /// Bytes in memory.
     Bytes(Arc<[u8]>),
+    /// A stream, opened on demand.
+    Stream(Opener),
 }
 
 impl Source {
@@ -40,6 +63,7 @@ impl Source {
         match self {
             Source::Path(p) => p.display().to_string(),
             Source::Bytes(_) => "<memory>".into(),
+            Source::Stream(o) => o.label.clone(),
         }
     }
 
@@ -60,6 +84,7 @@ impl Source {
                 }
             }
             Source::Bytes(b) => Box::new(std::io::Cursor::new(Arc::clone(b))),
+            Source::Stream(o) => (o.open)().with_context(|| format!("cannot read {}", o.label))?,
         };
         Ok(EventReader::new(input, options)?)
     }

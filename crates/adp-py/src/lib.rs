@@ -10,15 +10,19 @@
 //! - [`select`]: `select`, `select_batch`, `keep_count`, `view_quotas` (SPEC §6);
 //! - [`flops`]: `flops`, `flops_model` (SPEC §7);
 //! - [`logger`]: `EpisodeLogger` (MCAP logs through `adp-log`);
+//! - [`replay`]: `replay`, `Replay` (a log through a gate and its audit, as `adp-cli replay`);
+//! - [`cli`]: `cli_main`, the `adp-cli` command line of the wheel;
 //! - [`convert`]: arrays in (in place when possible), JSON-like values in and out.
 //!
 //! The Python package `adp` re-exports all of it; its stubs are `python/adp/_adp.pyi`.
 
+pub mod cli;
 pub mod convert;
 pub mod errors;
 pub mod flops;
 pub mod gate;
 pub mod logger;
+pub mod replay;
 pub mod score;
 pub mod select;
 
@@ -28,11 +32,15 @@ use pyo3::prelude::*;
 #[pymodule(gil_used = false)]
 pub mod _adp {
     #[pymodule_export]
+    use crate::cli::cli_main;
+    #[pymodule_export]
     use crate::flops::{flops, flops_model};
     #[pymodule_export]
     use crate::gate::{PyDecision, PyGate};
     #[pymodule_export]
     use crate::logger::PyEpisodeLogger;
+    #[pymodule_export]
+    use crate::replay::{PyReplay, failed_report, replay, task_totals};
     #[pymodule_export]
     use crate::score::{PyQuery, score, score_hidden};
     #[pymodule_export]

@@ -17,6 +17,7 @@ use crate::cli::{Format, ReplayArgs};
 use crate::commands::read_options;
 use crate::cost::{self, Estimate};
 use crate::engine::Record;
+use crate::episode::{self, Report, outcome};
 use crate::outcome::Outcome;
 use crate::render::csv::{self, Csv};
 use crate::render::jsonl::JsonLines;
@@ -110,26 +111,45 @@ impl Observer for Collect {
 }
 
 /// Everything that holds for every file of a run.
-struct Plan {
-    setup: Setup,
+pub struct Plan {
+    /// How each file is replayed.
+    pub setup: Setup,
     format: Format,
-    model: String,
-    ratio: f64,
+    /// The model of the FLOPs estimate.
+    pub model: String,
+    /// Its keep ratio ρ.
+    pub ratio: f64,
 }
 
 impl Plan {
-    fn estimate(&self, gamma: f64) -> Option<Estimate> {
+    /// The FLOPs estimate at pruned share `gamma`.
+    pub fn estimate(&self, gamma: f64) -> Option<Estimate> {
         cost::estimate(&self.model, self.ratio, gamma).ok()
+    }
+
+    /// The [`Report`] of a replayed file.
+    pub fn report(&self, label: &str, report: &FileReport) -> Report {
+        let estimate = report.tally.pruned_share().and_then(|g| self.estimate(g));
+        Report::of(label, report, estimate.as_ref())
     }
 }
 
-fn plan(args: &ReplayArgs) -> Result<Plan> {
-    let (config, label) = match &args.config {
-        Some(path) => (
+/// The plan of a run: the gate (preset or config file, whose notes go to stderr), the
+/// source of motion, topics, audit and FLOPs settings, all checked before any file is read.
+pub fn plan(args: &ReplayArgs) -> Result<Plan> {
+    plan_with(args, None)
+}
+
+/// [`plan`] with a config already read (and how to name it), in place of `--config` and
+/// `--preset`.
+pub fn plan_with(args: &ReplayArgs, config: Option<(Config, String)>) -> Result<Plan> {
+    let (config, label) = match (config, &args.config) {
+        (Some(given), _) => given,
+        (None, Some(path)) => (
             Config::from_path(path)?,
             format!("config {}", path.display()),
         ),
-        None => (
+        (None, None) => (
             Config {
                 gate: adp_core::GateConfig::preset(&args.preset)?,
                 ..Config::default()
@@ -170,18 +190,6 @@ fn plan(args: &ReplayArgs) -> Result<Plan> {
         model: args.model.clone(),
         ratio,
     })
-}
-
-/// The outcome of one file's report.
-fn outcome(report: &FileReport) -> Outcome {
-    let mut o = Outcome::Success;
-    if report.integrity.is_damaged() {
-        o = o.worst(Outcome::Damaged);
-    }
-    if report.audit.as_ref().is_some_and(|a| !a.agrees()) {
-        o = o.worst(Outcome::Mismatch);
-    }
-    o
 }
 
 /// Diagnostics of one file for stderr: where damaged data ended, the reader's notes.
@@ -227,6 +235,14 @@ const BAR_BYTES: u64 = 64 << 20;
 /// Runs the command.
 pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     let plan = plan(args)?;
+    if let Some(report) = &args.report {
+        if args.files.iter().any(|f| same_file(f, report)) {
+            bail!(
+                "--report {} would overwrite an input: choose another file",
+                report.display()
+            );
+        }
+    }
     if args.files.len() > 1 {
         if args.plot.is_some() || args.write.is_some() {
             bail!(
@@ -304,7 +320,22 @@ fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
     if let (Some(out_path), Some(c)) = (&args.write, collect) {
         write_copy(path, out_path, c.decisions)?;
     }
+    if let Some(report_path) = &args.report {
+        write_reports(report_path, &[plan.report(&label, &report)])?;
+    }
     Ok(outcome(&report))
+}
+
+/// Writes `--report FILE`: one JSON object per input file, in the order given.
+fn write_reports(path: &Path, reports: &[Report]) -> Result<()> {
+    let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut out = BufWriter::new(file);
+    for r in reports {
+        serde_json::to_writer(&mut out, r)?;
+        out.write_all(b"\n")?;
+    }
+    out.flush()
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
@@ -406,6 +437,16 @@ fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
+    let reports: Vec<Report> = done
+        .iter()
+        .map(|d| match &d.result {
+            Ok(r) => plan.report(&d.label, r),
+            Err(e) => Report::failed(&d.label, e),
+        })
+        .collect();
+    if let Some(report_path) = &args.report {
+        write_reports(report_path, &reports)?;
+    }
     let stdout = std::io::stdout().lock();
     let mut out = BufWriter::new(stdout);
     if plan.format == Format::Csv {
@@ -445,6 +486,8 @@ fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
                 cost::ASSUMES
             )?;
         }
+        let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();
+        write!(out, "\n{}", episode::totals_table(&episodes))?;
         for d in &done {
             if let Ok(r) = &d.result {
                 if let Some(a) = r.audit.as_ref().filter(|a| !a.agrees()) {

@@ -1,0 +1,70 @@
+//! The command line's entry point: arguments in, exit code out.
+//!
+//! The `adp-cli` binary is `main() { exit(run(args_os())) }`, and the `adp-py` wheel's
+//! `adp-cli` console command calls the same function through `adp._adp.cli_main`, so both
+//! parse, print and exit alike: results go to stdout, diagnostics to stderr, and an error
+//! prints `Error: {e:#}` and exits 2 (see [`crate::cli::EXIT_CODES`]).
+
+use std::ffi::OsString;
+use std::io::Write;
+
+use clap::Parser;
+use clap::error::ErrorKind;
+
+use crate::cli::{Cli, Command};
+use crate::commands;
+
+fn broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+/// Runs `adp-cli` with `args` (the program's name first, as `std::env::args_os` gives it)
+/// and returns the exit code. Stdout is flushed before it returns, so a host process that
+/// goes on (a Python interpreter) loses nothing.
+///
+/// ```
+/// assert_eq!(adp_cli::run(["adp-cli", "--version"]), 0);
+/// assert_eq!(adp_cli::run(["adp-cli", "replay", "/nonexistent.mcap"]), 2);
+/// ```
+pub fn run<I, T>(args: I) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let code = dispatch(args);
+    let _ = std::io::stdout().flush();
+    code
+}
+
+fn dispatch<I, T>(args: I) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return match e.kind() {
+                ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => 0,
+                _ => 2,
+            };
+        }
+    };
+    let result = match &cli.command {
+        Command::Replay(args) => commands::replay::run(args),
+        Command::Inspect(args) => commands::inspect::run(args),
+    };
+    match result {
+        Ok(outcome) => outcome.exit_code(),
+        // A reader that went away (`adp-cli replay … | head`) is not an error.
+        Err(e) if broken_pipe(&e) => 0,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            2
+        }
+    }
+}

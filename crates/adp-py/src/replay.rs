@@ -1,0 +1,633 @@
+//! `adp.replay` and `adp.Replay`: a log replayed through a gate and audited, by the same
+//! Rust code as `adp-cli replay` (`adp_cli::replay`, `adp_cli::commands::replay::plan`,
+//! `adp_cli::episode`).
+//!
+//! The source is a path, `bytes` (or another buffer) or a binary file object; files and
+//! streams are read in bounded pieces, and the GIL is released while the log is read and
+//! replayed (a file object's `read` takes it back for each piece). Ctrl-C interrupts a
+//! replay called from the main thread: the signal is checked every few thousand events.
+
+use std::io::Read;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use adp_cli::cli::{ReplayArgs, TopicArgs};
+use adp_cli::commands::replay::{Plan, plan_with};
+use adp_cli::engine::{Mode, Record};
+use adp_cli::episode::Report;
+use adp_cli::replay::{Observer, Opener, Source};
+use adp_core::{Config, State};
+use adp_log::Event;
+use numpy::IntoPyArray;
+use pyo3::prelude::*;
+use pyo3::types::{PyByteArray, PyBytes, PyDict, PyList, PyString};
+
+use crate::convert::{self, type_name};
+use crate::errors::{self, ConfigError, InvalidValueError, LogError};
+use crate::gate::PyDecision;
+
+/// Events between two checks for a pending signal (Ctrl-C).
+const SIGNAL_EVERY: u64 = 4096;
+
+/// A Python error raised inside the replay (a file object's `read`, a signal), kept to be
+/// raised as it is once the replay has stopped.
+type Held = Arc<Mutex<Option<PyErr>>>;
+
+fn hold(held: &Held, e: PyErr) -> std::io::Error {
+    let text = e.to_string();
+    if let Ok(mut slot) = held.lock() {
+        slot.get_or_insert(e);
+    }
+    std::io::Error::other(text)
+}
+
+/// Collects the decisions and checks for signals.
+struct Collect {
+    records: Vec<Record>,
+    events: u64,
+    held: Held,
+}
+
+impl Observer for Collect {
+    fn event(&mut self, _event: &Event) -> anyhow::Result<()> {
+        self.events += 1;
+        if self.events % SIGNAL_EVERY == 0 {
+            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                return Err(hold(&self.held, e).into());
+            }
+        }
+        Ok(())
+    }
+    fn record(&mut self, record: &Record) -> anyhow::Result<()> {
+        self.records.push(*record);
+        Ok(())
+    }
+}
+
+/// A binary file object's `read`, one piece at a time, under the GIL.
+struct PyReader {
+    file: Py<PyAny>,
+    held: Held,
+}
+
+impl Read for PyReader {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        Python::attach(|py| {
+            let piece = self
+                .file
+                .bind(py)
+                .call_method1("read", (buf.len(),))
+                .map_err(|e| hold(&self.held, e))?;
+            let n = if let Ok(b) = piece.cast::<PyBytes>() {
+                copy_into(buf, b.as_bytes())
+            } else if let Ok(b) = piece.cast::<PyByteArray>() {
+                copy_into(buf, &b.to_vec())
+            } else if piece.is_none() {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::WouldBlock,
+                    "the file object returned None (a non-blocking stream with no data)",
+                ));
+            } else {
+                return Err(std::io::Error::other(format!(
+                    "the file object's read() returned {}, not bytes (open it in binary mode, 'rb')",
+                    type_name(&piece)
+                )));
+            };
+            Ok(n)
+        })
+    }
+}
+
+fn copy_into(buf: &mut [u8], bytes: &[u8]) -> usize {
+    let n = bytes.len().min(buf.len());
+    buf[..n].copy_from_slice(&bytes[..n]);
+    n
+}
+
+/// A source from a path, a buffer or a binary file object.
+fn source_of(
+    obj: &Bound<'_, PyAny>,
+    label: Option<String>,
+    held: &Held,
+) -> PyResult<(Source, String)> {
+    let py = obj.py();
+    if let Ok(b) = obj.cast::<PyBytes>() {
+        let label = label.unwrap_or_else(|| "<bytes>".into());
+        return Ok((Source::Bytes(b.as_bytes().into()), label));
+    }
+    if let Ok(b) = obj.cast::<PyByteArray>() {
+        let label = label.unwrap_or_else(|| "<bytes>".into());
+        return Ok((Source::Bytes(b.to_vec().into()), label));
+    }
+    if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
+        let path = py.import("os")?.call_method1("fspath", (obj,))?;
+        let path: PathBuf = path.extract().map_err(|_| {
+            errors::input_type("source", "a bytes path is not supported; pass a str path")
+        })?;
+        let label = label.unwrap_or_else(|| path.display().to_string());
+        return Ok((Source::Path(path), label));
+    }
+    if let Ok(view) = obj.cast::<pyo3::types::PyMemoryView>() {
+        let bytes = py
+            .get_type::<PyBytes>()
+            .call1((view,))?
+            .cast_into::<PyBytes>()?;
+        let label = label.unwrap_or_else(|| "<bytes>".into());
+        return Ok((Source::Bytes(bytes.as_bytes().into()), label));
+    }
+    if obj.hasattr("read")? {
+        let label = label.unwrap_or_else(|| {
+            obj.getattr("name")
+                .ok()
+                .and_then(|n| n.extract::<String>().ok())
+                .unwrap_or_else(|| "<stream>".into())
+        });
+        let seekable = obj
+            .call_method0("seekable")
+            .and_then(|s| s.is_truthy())
+            .unwrap_or(false);
+        let start: Option<u64> = if seekable {
+            Some(obj.call_method0("tell")?.extract()?)
+        } else {
+            None
+        };
+        let file: Py<PyAny> = obj.clone().unbind();
+        let opened = AtomicBool::new(false);
+        let held = Arc::clone(held);
+        let stream_label = label.clone();
+        let open = move || -> std::io::Result<Box<dyn Read + Send>> {
+            if opened.swap(true, Ordering::SeqCst) {
+                // A second pass over the log (its first events did not decide the source of
+                // motion): rewind.
+                let Some(start) = start else {
+                    return Err(std::io::Error::other(format!(
+                        "{stream_label}: the replay must read this log twice and the stream \
+                         cannot seek back; pass a path, bytes, or a seekable file object"
+                    )));
+                };
+                Python::attach(|py| {
+                    file.bind(py)
+                        .call_method1("seek", (start,))
+                        .map(drop)
+                        .map_err(|e| hold(&held, e))
+                })?;
+            }
+            let reader = PyReader {
+                file: Python::attach(|py| file.clone_ref(py)),
+                held: Arc::clone(&held),
+            };
+            Ok(Box::new(std::io::BufReader::with_capacity(1 << 20, reader)))
+        };
+        return Ok((
+            Source::Stream(Opener {
+                label: label.clone(),
+                open: Arc::new(open),
+            }),
+            label,
+        ));
+    }
+    Err(errors::input_type(
+        "source",
+        format!(
+            "expected a path (str or os.PathLike), bytes, or a binary file object, got {}",
+            type_name(obj)
+        ),
+    ))
+}
+
+/// An error of the replay as a Python exception: a config error of `adp_core` anywhere in
+/// its chain as `adp.ConfigError`, anything else as `fallback` (with the whole chain in
+/// the message, as `adp-cli` prints it).
+fn py_error(e: &anyhow::Error, fallback: fn(String) -> PyErr) -> PyErr {
+    let text = format!("{e:#}");
+    let config = e.chain().any(|c| {
+        matches!(
+            c.downcast_ref::<adp_core::Error>(),
+            Some(adp_core::Error::Config(_))
+        )
+    });
+    if config {
+        ConfigError::new_err(text)
+    } else {
+        fallback(text)
+    }
+}
+
+fn log_error(text: String) -> PyErr {
+    LogError::new_err(text)
+}
+
+fn value_error(text: String) -> PyErr {
+    InvalidValueError::new_err(text)
+}
+
+/// `field`: `"ROLE=PATH"`, a list of them, or a dict `{role: path}`.
+fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else {
+        return Ok(Vec::new());
+    };
+    if let Ok(s) = obj.extract::<String>() {
+        return Ok(vec![s]);
+    }
+    if let Ok(d) = obj.cast::<PyDict>() {
+        let mut out = Vec::new();
+        for (k, v) in d.iter() {
+            let (k, v): (String, String) = (k.extract()?, v.extract()?);
+            out.push(format!("{k}={v}"));
+        }
+        return Ok(out);
+    }
+    obj.extract::<Vec<String>>().map_err(|_| {
+        errors::input_type(
+            "field",
+            format!(
+                "expected 'ROLE=PATH', a list of them or a dict {{role: path}}, got {}",
+                type_name(obj)
+            ),
+        )
+    })
+}
+
+/// A config read already, and how to name it.
+type GivenConfig = (Config, String);
+
+/// The config keyword: a path, or a dict in the config file's format.
+fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenConfig>)> {
+    if let Ok(dict) = obj.cast::<PyDict>() {
+        let map = convert::dict_to_json(dict, "config")?;
+        let config = errors::core(Config::from_json_map(map))?;
+        return Ok((None, Some((config, "config (dict)".into()))));
+    }
+    let path = obj
+        .py()
+        .import("os")?
+        .call_method1("fspath", (obj,))
+        .map_err(|_| {
+            errors::input_type(
+                "config",
+                format!(
+                    "expected a path (str or os.PathLike) or a dict, got {}",
+                    type_name(obj)
+                ),
+            )
+        })?;
+    let path: PathBuf = path.extract().map_err(|_| {
+        errors::input_type("config", "a bytes path is not supported; pass a str path")
+    })?;
+    Ok((Some(path), None))
+}
+
+/// Replays a log through a gate and audits the decisions it holds, as `adp-cli replay`
+/// does (the same Rust code): `source` is a path, `bytes`, or a binary file object
+/// (seekable, or the replay may refuse a log whose first events do not tell the source
+/// of motion). The keywords are the CLI's flags (`--actions-topic` → `actions_topic`);
+/// `field` is `"ROLE=PATH"`, a list of them or a dict, `config` a path or a dict, `label`
+/// names a source in the report (default: the path, the file object's `name`, or
+/// `<bytes>`).
+///
+/// Damage does not raise: what was intact is replayed and `report["ending"]` says how the
+/// file ended. Raises `adp.LogError` when nothing can be replayed (not an MCAP log, no
+/// chunks or poses, no window closed), `adp.ConfigError` for a bad preset or config, and
+/// `adp.InvalidValueError` for other bad settings.
+#[pyfunction]
+#[pyo3(signature = (
+    source, *, preset = "official", config = None, mode = None, omega = None,
+    actions_topic = None, pose_topic = None, decision_topic = None, field = None,
+    model = "openvla-oft-7b", ratio = None, tolerance = 1e-9, no_audit = false, label = None,
+))]
+#[allow(clippy::too_many_arguments)]
+pub fn replay(
+    py: Python<'_>,
+    source: &Bound<'_, PyAny>,
+    preset: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    mode: Option<&str>,
+    omega: Option<u64>,
+    actions_topic: Option<String>,
+    pose_topic: Option<String>,
+    decision_topic: Option<String>,
+    field: Option<&Bound<'_, PyAny>>,
+    model: &str,
+    ratio: Option<f64>,
+    tolerance: f64,
+    no_audit: bool,
+    label: Option<String>,
+) -> PyResult<PyReplay> {
+    let held: Held = Arc::new(Mutex::new(None));
+    let (source, label) = source_of(source, label, &held)?;
+    let mode = match mode {
+        None => None,
+        Some(m) => Some(match m {
+            "commanded" => Mode::Commanded,
+            "observed" => Mode::Observed,
+            other => {
+                return Err(errors::value(
+                    "mode",
+                    format!("expected 'commanded' or 'observed', got {other:?}"),
+                ));
+            }
+        }),
+    };
+    if omega == Some(0) {
+        return Err(errors::value("omega", "must be at least 1"));
+    }
+    let (config_path, config_given) = match config.filter(|c| !c.is_none()) {
+        Some(c) => config_of(c)?,
+        None => (None, None),
+    };
+    let args = ReplayArgs {
+        files: vec![PathBuf::from(&label)],
+        preset: preset.to_string(),
+        config: config_path,
+        mode,
+        omega,
+        topics: TopicArgs {
+            actions_topic,
+            pose_topic,
+            decision_topic,
+            field: fields(field)?,
+        },
+        json: false,
+        csv: false,
+        plot: None,
+        write: None,
+        model: model.to_string(),
+        ratio,
+        tolerance,
+        no_audit,
+        report: None,
+        jobs: None,
+    };
+    let plan: Plan = plan_with(&args, config_given).map_err(|e| py_error(&e, value_error))?;
+    let mut collect = Collect {
+        records: Vec::new(),
+        events: 0,
+        held: Arc::clone(&held),
+    };
+    let result = py.detach(|| adp_cli::replay::replay(&source, &plan.setup, &mut collect));
+    if let Some(e) = held.lock().ok().and_then(|mut h| h.take()) {
+        return Err(e);
+    }
+    let file = result.map_err(|e| py_error(&e.context(label.clone()), log_error))?;
+    let report = plan.report(&label, &file);
+    let initial = file.initial;
+    Ok(PyReplay {
+        records: collect.records,
+        report,
+        initial,
+    })
+}
+
+/// The result of `adp.replay`: the decisions, the report, and the decisions as a table.
+#[pyclass(frozen, module = "adp", name = "Replay")]
+pub struct PyReplay {
+    records: Vec<Record>,
+    report: Report,
+    initial: State,
+}
+
+fn state_str(s: State) -> &'static str {
+    match s {
+        State::Full => "full",
+        State::Pruned => "pruned",
+    }
+}
+
+#[pymethods]
+impl PyReplay {
+    /// The replayed decisions, in window order (`adp.Decision`; window 2 first: window 1
+    /// runs with the gate's initial state, `initial_state`).
+    #[getter]
+    fn decisions(&self) -> Vec<PyDecision> {
+        self.records
+            .iter()
+            .map(|r| PyDecision(r.decision))
+            .collect()
+    }
+
+    /// Log times of the decisions, ns (the time of the last message each depends on).
+    #[getter]
+    fn log_times(&self) -> Vec<u64> {
+        self.records.iter().map(|r| r.log_time).collect()
+    }
+
+    /// The state window 1 ran with.
+    #[getter]
+    fn initial_state(&self) -> &'static str {
+        state_str(self.initial)
+    }
+
+    /// The report, as `adp-cli replay --report` writes it: the episode's row (`path`,
+    /// `task`, `outcome`, `exit_code`, `windows`, `pruned`, `gamma`, `flops_saved`, `audit`,
+    /// `first_divergence`, `ending`, `damage`, ...) and the details (`skipped_parts`,
+    /// `mismatch_list`, `notes`, ...).
+    #[getter]
+    fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let value = serde_json::to_value(&self.report)
+            .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
+        convert::json_to_py(py, &value)
+    }
+
+    /// `success`, `mismatch` (the audit disagrees) or `damaged` (data missing).
+    #[getter]
+    fn outcome(&self) -> &str {
+        &self.report.episode.outcome
+    }
+
+    /// The exit code `adp-cli replay` gives this log: 0, 1 (mismatch) or 3 (damaged).
+    #[getter]
+    fn exit_code(&self) -> u8 {
+        self.report.episode.exit_code
+    }
+
+    /// The decisions as NumPy arrays, one per column: `window`, `closed_window`,
+    /// `log_time` (uint64), `state`, `reason`, `raw` (str; `raw` is `""` when absent),
+    /// `pruned` (bool), `delta`, `mean`, `ema`, `max`, `min` (float64, NaN when absent),
+    /// `streak` (uint32).
+    fn to_numpy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let np = py.import("numpy")?;
+        let out = PyDict::new(py);
+        let r = &self.records;
+        let u64s = |f: &dyn Fn(&Record) -> u64| r.iter().map(f).collect::<Vec<u64>>();
+        let f64s = |f: &dyn Fn(&Record) -> Option<f64>| {
+            r.iter()
+                .map(|x| f(x).unwrap_or(f64::NAN))
+                .collect::<Vec<f64>>()
+        };
+        let strs = |f: &dyn Fn(&Record) -> &'static str| -> PyResult<Bound<'py, PyAny>> {
+            let list = PyList::new(py, r.iter().map(f))?;
+            np.call_method1("array", (list, "U"))
+        };
+        out.set_item("window", u64s(&|x| x.decision.window).into_pyarray(py))?;
+        out.set_item(
+            "closed_window",
+            u64s(&|x| x.decision.closed_window()).into_pyarray(py),
+        )?;
+        out.set_item("log_time", u64s(&|x| x.log_time).into_pyarray(py))?;
+        out.set_item("state", strs(&|x| state_str(x.decision.state))?)?;
+        out.set_item(
+            "pruned",
+            r.iter()
+                .map(|x| x.decision.state == State::Pruned)
+                .collect::<Vec<bool>>()
+                .into_pyarray(py),
+        )?;
+        out.set_item("reason", strs(&|x| x.decision.reason.as_str())?)?;
+        out.set_item("delta", f64s(&|x| x.decision.delta).into_pyarray(py))?;
+        out.set_item(
+            "mean",
+            f64s(&|x| x.decision.thresholds.mean).into_pyarray(py),
+        )?;
+        out.set_item("ema", f64s(&|x| x.decision.thresholds.ema).into_pyarray(py))?;
+        out.set_item("max", f64s(&|x| x.decision.thresholds.max).into_pyarray(py))?;
+        out.set_item("min", f64s(&|x| x.decision.thresholds.min).into_pyarray(py))?;
+        out.set_item(
+            "raw",
+            strs(&|x| x.decision.raw.map(state_str).unwrap_or(""))?,
+        )?;
+        out.set_item(
+            "streak",
+            r.iter()
+                .map(|x| x.decision.streak)
+                .collect::<Vec<u32>>()
+                .into_pyarray(py),
+        )?;
+        Ok(out)
+    }
+
+    /// The decisions as a `pyarrow.Table` with the columns of `to_numpy()`, absent values
+    /// as nulls. Needs pyarrow (`pip install pyarrow`); raises `ImportError` without it.
+    fn to_arrow<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let pa = py.import("pyarrow").map_err(|e| {
+            pyo3::exceptions::PyImportError::new_err(format!(
+                "Replay.to_arrow() needs pyarrow, which is not installed \
+                 (pip install pyarrow, or pip install \"adp-py[arrow]\"): {e}"
+            ))
+        })?;
+        let r = &self.records;
+        let d = |x: &Record| x.decision;
+        let columns: Vec<(&str, &str, Bound<'py, PyList>)> = vec![
+            (
+                "window",
+                "uint64",
+                PyList::new(py, r.iter().map(|x| d(x).window))?,
+            ),
+            (
+                "closed_window",
+                "uint64",
+                PyList::new(py, r.iter().map(|x| d(x).closed_window()))?,
+            ),
+            (
+                "log_time",
+                "uint64",
+                PyList::new(py, r.iter().map(|x| x.log_time))?,
+            ),
+            (
+                "state",
+                "string",
+                PyList::new(py, r.iter().map(|x| state_str(d(x).state)))?,
+            ),
+            (
+                "pruned",
+                "bool_",
+                PyList::new(py, r.iter().map(|x| d(x).state == State::Pruned))?,
+            ),
+            (
+                "reason",
+                "string",
+                PyList::new(py, r.iter().map(|x| d(x).reason.as_str()))?,
+            ),
+            (
+                "delta",
+                "float64",
+                PyList::new(py, r.iter().map(|x| d(x).delta))?,
+            ),
+            (
+                "mean",
+                "float64",
+                PyList::new(py, r.iter().map(|x| d(x).thresholds.mean))?,
+            ),
+            (
+                "ema",
+                "float64",
+                PyList::new(py, r.iter().map(|x| d(x).thresholds.ema))?,
+            ),
+            (
+                "max",
+                "float64",
+                PyList::new(py, r.iter().map(|x| d(x).thresholds.max))?,
+            ),
+            (
+                "min",
+                "float64",
+                PyList::new(py, r.iter().map(|x| d(x).thresholds.min))?,
+            ),
+            (
+                "raw",
+                "string",
+                PyList::new(py, r.iter().map(|x| d(x).raw.map(state_str)))?,
+            ),
+            (
+                "streak",
+                "uint32",
+                PyList::new(py, r.iter().map(|x| d(x).streak))?,
+            ),
+        ];
+        let arrays = PyDict::new(py);
+        for (name, ty, values) in columns {
+            let kwargs = PyDict::new(py);
+            kwargs.set_item("type", pa.getattr(ty)?.call0()?)?;
+            arrays.set_item(name, pa.call_method("array", (values,), Some(&kwargs))?)?;
+        }
+        pa.call_method1("table", (arrays,))
+    }
+
+    fn __len__(&self) -> usize {
+        self.records.len()
+    }
+
+    fn __repr__(&self) -> String {
+        let e = &self.report.episode;
+        format!(
+            "<adp.Replay {}: {} decisions, γ = {}, audit {}, {}>",
+            e.path,
+            self.records.len(),
+            e.gamma.map_or("-".into(), |g| format!("{g:.3}")),
+            e.audit.as_deref().unwrap_or("none"),
+            e.ending.as_deref().unwrap_or("-"),
+        )
+    }
+}
+
+/// The report `adp-cli replay --report` writes for a file it could not replay: the row of
+/// `path` with outcome `failed` and `error`.
+#[pyfunction]
+pub fn failed_report<'py>(py: Python<'py>, path: &str, error: &str) -> PyResult<Bound<'py, PyAny>> {
+    let value = serde_json::to_value(Report::failed(path, error))
+        .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
+    convert::json_to_py(py, &value)
+}
+
+/// Totals per task of episode rows (the `report` dicts of `adp.replay`, or their row
+/// fields): `{"tasks": [...], "all": {...}, "table": text}`, as the totals table
+/// `adp-cli replay` prints over several files. `γ = Σ pruned / Σ windows`; FLOPs saved at that γ on the model and
+/// ρ of the first episode with an estimate.
+#[pyfunction]
+pub fn task_totals<'py>(
+    py: Python<'py>,
+    episodes: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let mut rows = Vec::new();
+    for (i, item) in episodes.try_iter()?.enumerate() {
+        let value = convert::py_to_json(&item?, "episodes")?;
+        let row: adp_cli::episode::Episode = serde_json::from_value(value)
+            .map_err(|e| errors::value("episodes", format!("row {i}: {e}")))?;
+        rows.push(row);
+    }
+    let totals = adp_cli::episode::totals(&rows);
+    let mut value = serde_json::to_value(totals)
+        .map_err(|e| errors::value("totals", format!("does not serialise: {e}")))?;
+    value["table"] = adp_cli::episode::totals_table(&rows).into();
+    convert::json_to_py(py, &value)
+}

@@ -1,0 +1,277 @@
+"""Audits of a fleet's episodes: every log replayed through the gate (``adp.replay``, the
+same Rust code as ``adp-cli replay``), gathered into one table with totals per task.
+
+Two engines, the same rows:
+
+- :func:`audit_files`: one machine, a thread pool (the replay releases the GIL);
+- :func:`audit`: a Ray cluster, through Ray Data (``ray.data.read_binary_files``), so
+  that ``paths`` may be local folders or object-store URIs (``s3://bucket/fleet/``,
+  ``gs://…``) that the cluster can read. Needs ``pip install "adp-py[ray]"``.
+
+Each episode's row holds ``path``, ``task`` (the log's ``task`` metadata entry, else the
+folder holding the file), ``outcome`` (``success``, ``mismatch``, ``damaged`` or
+``failed``), ``windows``, ``pruned``, ``gamma``, ``flops_saved``, the audit's verdict and
+first divergence, how the file ended (``ending``, ``damage``) and ``error`` for a file
+that could not be replayed: the fields of ``adp-cli replay --report``. A damaged or
+unreadable file is a row, never an exception.
+
+>>> import adp.fleet
+>>> result = adp.fleet.audit_files(["examples/pick_place.mcap"])  # doctest: +SKIP
+>>> result.total["gamma"]  # doctest: +SKIP
+0.4375
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Optional, Union
+
+from adp._adp import failed_report, replay, task_totals
+from adp._errors import AdpError
+
+__all__ = ["EPISODE_COLUMNS", "FleetAudit", "audit", "audit_files", "replay_episode"]
+
+#: The columns of an episode's row, in order (``adp-cli replay --report``'s row fields).
+EPISODE_COLUMNS: tuple[str, ...] = (
+    "path",
+    "task",
+    "outcome",
+    "exit_code",
+    "error",
+    "mode",
+    "windows",
+    "pruned",
+    "decisions",
+    "invalid",
+    "resets",
+    "chunks",
+    "poses",
+    "gamma",
+    "model",
+    "ratio",
+    "flops_ratio",
+    "flops_saved",
+    "audit",
+    "logged",
+    "compared",
+    "mismatches",
+    "first_divergence",
+    "first_divergence_what",
+    "first_divergence_cause",
+    "ending",
+    "damage",
+    "skipped",
+    "bytes_read",
+)
+
+_INT_COLUMNS = frozenset(
+    {
+        "exit_code",
+        "windows",
+        "pruned",
+        "decisions",
+        "invalid",
+        "resets",
+        "chunks",
+        "poses",
+        "logged",
+        "compared",
+        "mismatches",
+        "first_divergence",
+        "skipped",
+        "bytes_read",
+    }
+)
+_FLOAT_COLUMNS = frozenset({"gamma", "ratio", "flops_ratio", "flops_saved"})
+
+#: ``adp.replay``'s keywords that a fleet audit passes on to every episode.
+ReplayOptions = Mapping[str, Any]
+
+
+def _needs(module: str, extra: str) -> Any:
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        raise ImportError(
+            f"{module} is needed for this ({e}); install it with pip install \"adp-py[{extra}]\""
+        ) from e
+
+
+def replay_episode(source: Any, path: str, options: Optional[ReplayOptions] = None) -> dict[str, Any]:
+    """One episode's row: ``adp.replay(source, label=path, **options).report``'s row
+    fields, or, when the file cannot be replayed, a row with outcome ``failed`` and the
+    reason in ``error`` (as ``adp-cli replay`` reports it for one of several files)."""
+    try:
+        report = replay(source, label=path, **dict(options or {})).report
+    except AdpError as e:
+        reason = str(e)
+        prefix = f"{path}: "
+        report = failed_report(path, reason[len(prefix) :] if reason.startswith(prefix) else reason)
+    return {k: report[k] for k in EPISODE_COLUMNS}
+
+
+@dataclass(frozen=True)
+class FleetAudit:
+    """A fleet's audit: one row per episode (sorted by path), totals per task (sorted by
+    task, episodes with no task last) and over all episodes."""
+
+    episodes: list[dict[str, Any]]
+    tasks: list[dict[str, Any]]
+    total: dict[str, Any]
+    text: str = ""
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, rows: Iterable[Mapping[str, Any]], options: Optional[ReplayOptions] = None) -> FleetAudit:
+        """The audit of episode rows (in any order)."""
+        episodes = sorted(({k: r[k] for k in EPISODE_COLUMNS} for r in rows), key=lambda r: r["path"])
+        totals = task_totals(episodes)
+        return cls(
+            episodes,
+            list(totals["tasks"]),
+            dict(totals["all"]),
+            str(totals["table"]),
+            dict(options or {}),
+        )
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """The rows of the episodes that could not be replayed."""
+        return [r for r in self.episodes if r["outcome"] == "failed"]
+
+    @property
+    def damaged(self) -> list[dict[str, Any]]:
+        """The rows of damaged episodes (what was intact was replayed)."""
+        return [r for r in self.episodes if r["ending"] == "damaged"]
+
+    @property
+    def mismatched(self) -> list[dict[str, Any]]:
+        """The rows of the episodes whose audit found a mismatch."""
+        return [r for r in self.episodes if r["audit"] == "mismatch"]
+
+    def to_arrow(self) -> Any:
+        """The episodes as a ``pyarrow.Table`` (columns :data:`EPISODE_COLUMNS`)."""
+        pa = _needs("pyarrow", "arrow")
+
+        def kind(name: str) -> Any:
+            if name in _INT_COLUMNS:
+                return pa.int64()
+            if name in _FLOAT_COLUMNS:
+                return pa.float64()
+            return pa.string()
+
+        schema = pa.schema([(c, kind(c)) for c in EPISODE_COLUMNS])
+        return pa.Table.from_pylist(self.episodes, schema=schema)
+
+    def tasks_to_arrow(self) -> Any:
+        """The totals per task, then a row ``task = None`` for all tasks, as a
+        ``pyarrow.Table``."""
+        pa = _needs("pyarrow", "arrow")
+        return pa.Table.from_pylist([*self.tasks, self.total])
+
+    def table(self) -> str:
+        """The totals per task as text, as ``adp-cli replay`` prints them after its
+        per-file table."""
+        return self.text
+
+
+PathsLike = Union[str, "os.PathLike[str]", Sequence[Union[str, "os.PathLike[str]"]]]
+
+
+def _path_list(paths: PathsLike) -> list[str]:
+    if isinstance(paths, (str, os.PathLike)):
+        return [os.fspath(paths)]
+    return [os.fspath(p) for p in paths]
+
+
+def _expand_local(paths: list[str], extensions: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    for p in paths:
+        if os.path.isdir(p):
+            for root, _dirs, files in os.walk(p):
+                out.extend(
+                    os.path.join(root, f)
+                    for f in files
+                    if any(f.endswith("." + e) for e in extensions)
+                )
+        else:
+            out.append(p)
+    return sorted(out)
+
+
+def audit_files(
+    paths: PathsLike,
+    *,
+    jobs: Optional[int] = None,
+    file_extensions: Sequence[str] = ("mcap",),
+    **options: Any,
+) -> FleetAudit:
+    """Audits local files on this machine: ``paths`` are files or folders (searched for
+    ``*.mcap``), replayed ``jobs`` at a time (default: one per core) with ``adp.replay``'s
+    keywords ``options`` (``preset``, ``config``, ``mode``, ``actions_topic``, ...)."""
+    files = _expand_local(_path_list(paths), file_extensions)
+    workers = jobs or os.cpu_count() or 1
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        rows = list(pool.map(lambda p: replay_episode(p, p, options), files))
+    return FleetAudit.of(rows, options)
+
+
+class _ReplayBatch:
+    """The Ray Data map over a batch of ``read_binary_files`` rows (``bytes``, ``path``):
+    each becomes its episode's row, as one JSON text column (rows of one schema whatever
+    the values, so that the blocks concatenate)."""
+
+    def __init__(self, options: ReplayOptions) -> None:
+        self.options = dict(options)
+
+    def __call__(self, batch: dict[str, Any]) -> dict[str, Any]:
+        import json
+
+        out = []
+        for data, path in zip(batch["bytes"], batch["path"]):
+            row = replay_episode(bytes(data), str(path), self.options)
+            out.append(json.dumps(row))
+        return {"row": out}
+
+
+def audit(
+    paths: PathsLike,
+    *,
+    file_extensions: Optional[Sequence[str]] = ("mcap",),
+    filesystem: Any = None,
+    concurrency: Optional[int] = None,
+    ray_remote_args: Optional[Mapping[str, Any]] = None,
+    batch_size: int = 16,
+    **options: Any,
+) -> FleetAudit:
+    """Audits a fleet's episodes on Ray: ``paths`` are files, folders or URIs that
+    ``ray.data.read_binary_files`` reads (a local folder, ``s3://bucket/prefix/``; a
+    ``pyarrow.fs`` ``filesystem`` for credentials or endpoints), each episode replayed on
+    a worker with ``adp.replay``'s keywords ``options``. Uses the running Ray cluster
+    (``ray.init()`` first to choose one; otherwise Ray starts a local one).
+
+    A worker holds one episode's bytes at a time per task; the driver receives one small
+    row per episode. A ``config`` given as a path must be readable on every worker: pass
+    a dict to ship it with the job."""
+    ray = _needs("ray", "ray")
+    data = ray.data.read_binary_files(
+        _path_list(paths),
+        include_paths=True,
+        file_extensions=list(file_extensions) if file_extensions else None,
+        filesystem=filesystem,
+        ray_remote_args=dict(ray_remote_args or {}),
+    )
+    mapped = data.map_batches(
+        _ReplayBatch(options),
+        batch_size=batch_size,
+        batch_format="numpy",
+        concurrency=concurrency,
+    )
+    import json
+
+    rows = [json.loads(r["row"]) for r in mapped.take_all()]
+    return FleetAudit.of(rows, options)

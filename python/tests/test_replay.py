@@ -1,0 +1,216 @@
+"""`adp.replay` against `adp-cli replay`: the same decisions (every field), the same
+report (`--report`), the same outcome, on the bundled episode and on generated JSON and
+ROS 2 logs, damaged ones included; sources as paths, bytes and file objects."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import adp
+
+
+def cli(adp_cli: Path, tmp_path: Path, path: Path, *args: str) -> tuple[int, list[dict[str, Any]], dict[str, Any]]:
+    """`adp-cli replay PATH --json --report R`: exit code, decisions, report."""
+    report = tmp_path / f"{path.name}.report.jsonl"
+    out = subprocess.run(
+        [str(adp_cli), "replay", str(path), "--json", "--report", str(report), *args],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert out.returncode in (0, 1, 3), out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    (row,) = [json.loads(line) for line in report.read_text().splitlines()]
+    return out.returncode, lines, row
+
+
+def same_number(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return bool(a == b)
+
+
+def check_same(r: adp.Replay, code: int, lines: list[dict[str, Any]], row: dict[str, Any]) -> None:
+    assert r.exit_code == code
+    assert r.report == row
+    assert len(r.decisions) == len(lines) == len(r)
+    for d, t, line in zip(r.decisions, r.log_times, lines):
+        want = dict(line)
+        assert t == want.pop("log_time")
+        assert d.to_dict() == want
+    table = r.to_numpy()
+    assert list(table["window"]) == [line["window"] for line in lines]
+    assert list(table["log_time"]) == [line["log_time"] for line in lines]
+    assert list(table["state"]) == [line["state"] for line in lines]
+    assert list(table["pruned"]) == [line["state"] == "pruned" for line in lines]
+    assert list(table["reason"]) == [line["reason"] for line in lines]
+    for got, line in zip(table["delta"], lines):
+        want_delta = line["delta"]
+        assert same_number(float(got), float("nan") if want_delta is None else want_delta)
+    for key in ("mean", "ema", "max", "min"):
+        for got, line in zip(table[key], lines):
+            v = line["thresholds"][key]
+            assert same_number(float(got), float("nan") if v is None else v)
+    assert list(table["raw"]) == [line["raw"] or "" for line in lines]
+    assert list(table["streak"]) == [line["streak"] for line in lines]
+
+
+def test_bundled_episode_as_the_cli(repo: Path, adp_cli: Path, tmp_path: Path) -> None:
+    path = repo / "examples" / "pick_place.mcap"
+    code, lines, row = cli(adp_cli, tmp_path, path)
+    r = adp.replay(path)
+    check_same(r, code, lines, row)
+    assert r.outcome == "success"
+    assert r.report["audit"] == "agrees"
+    assert r.report["windows"] == 32 and r.report["pruned"] == 14
+    assert r.report["gamma"] == pytest.approx(14 / 32)
+    assert r.report["ending"] == "intact" and r.report["damage"] is None
+    # Paths, bytes, bytearrays, memoryviews and file objects read the same.
+    data = path.read_bytes()
+    for source in (str(path), data, bytearray(data), memoryview(data), io.BytesIO(data)):
+        other = adp.replay(source, label=str(path))
+        assert other.decisions == r.decisions
+        assert other.report == r.report
+    with path.open("rb") as f:
+        assert adp.replay(f).report == r.report
+    # Keywords are the CLI's flags.
+    code, lines, row = cli(adp_cli, tmp_path, path, "--preset", "paper", "--mode", "commanded")
+    check_same(adp.replay(path, preset="paper", mode="commanded"), code, lines, row)
+    code, lines, row = cli(adp_cli, tmp_path, path, "--no-audit", "--ratio", "0.5")
+    check_same(adp.replay(path, no_audit=True, ratio=0.5), code, lines, row)
+
+
+@pytest.mark.parametrize("kind", ["json", "ros2"])
+@pytest.mark.parametrize("damage", [None, 0.6, 0.97])
+def test_generated_logs_as_the_cli(
+    episodes: Any, adp_cli: Path, tmp_path: Path, kind: str, damage: Any
+) -> None:
+    pytest.importorskip("mcap_ros2.writer" if kind == "ros2" else "mcap.writer")
+    make = episodes.json_log if kind == "json" else episodes.ros2_log
+    path = make(tmp_path / f"{kind}.mcap", seed=3)
+    if damage is not None:
+        path = episodes.cut(path, tmp_path / f"{kind}-cut.mcap", damage)
+    code, lines, row = cli(adp_cli, tmp_path, path)
+    r = adp.replay(path)
+    check_same(r, code, lines, row)
+    check_same(adp.replay(path.read_bytes(), label=str(path)), code, lines, row)
+    if damage == 0.6:
+        assert r.outcome == "damaged" and r.exit_code == 3
+        assert r.report["ending"] == "damaged" and "data ended at byte" in r.report["damage"]
+        assert 0 < r.report["windows"] < 25
+
+
+def test_audit_mismatch_as_the_cli(episodes: Any, adp_cli: Path, tmp_path: Path) -> None:
+    pytest.importorskip("mcap.writer")
+    chunks, positions = episodes.trajectory(5)
+    gate = adp.Gate("official")
+    gate.observe(positions[0])
+    logged = []
+    for w in range(len(chunks)):
+        for p in positions[w * 8 + 1 : (w + 1) * 8 + 1]:
+            gate.observe(p)
+        logged.append(gate.close_window().to_dict())
+    flipped = logged[6]["window"]
+    logged[6]["state"] = "full" if logged[6]["state"] == "pruned" else "pruned"
+    path = episodes.json_log(tmp_path / "mismatch.mcap", 5, decisions=logged[:-1])
+    code, lines, row = cli(adp_cli, tmp_path, path)
+    r = adp.replay(path)
+    check_same(r, code, lines, row)
+    assert r.outcome == "mismatch" and r.exit_code == 1
+    assert r.report["audit"] == "mismatch"
+    assert r.report["first_divergence"] == flipped
+    assert r.report["first_divergence_what"].startswith("state")
+    assert r.report["mismatch_list"][0]["window"] == flipped
+
+
+def test_bad_input_raises_what_the_cli_refuses(
+    episodes: Any, adp_cli: Path, tmp_path: Path, repo: Path
+) -> None:
+    not_mcap = tmp_path / "notes.mcap"
+    not_mcap.write_text("not a log\n")
+    out = subprocess.run(
+        [str(adp_cli), "replay", str(not_mcap)], capture_output=True, text=True, check=False
+    )
+    assert out.returncode == 2
+    with pytest.raises(adp.LogError) as e:
+        adp.replay(not_mcap)
+    assert str(not_mcap) in str(e.value)
+    # The CLI's reason, word for word ("Error: {reason}").
+    assert out.stderr.strip() == f"Error: {e.value}"
+    with pytest.raises(adp.LogError):
+        adp.replay(tmp_path / "absent.mcap")
+    path = repo / "examples" / "pick_place.mcap"
+    with pytest.raises(adp.ConfigError):
+        adp.replay(path, preset="nope")
+    with pytest.raises(adp.InvalidValueError):
+        adp.replay(path, mode="sideways")  # type: ignore[arg-type]
+    with pytest.raises(adp.InvalidValueError):
+        adp.replay(path, tolerance=-1.0)
+    with pytest.raises(adp.InvalidValueError):
+        adp.replay(path, field="velocity=x")
+    with pytest.raises(adp.InputTypeError):
+        adp.replay(12345)
+    with pytest.raises(adp.LogError, match="binary mode"):
+        adp.replay(io.StringIO("text"))
+
+
+def test_config_dict_and_fields(repo: Path, tmp_path: Path, adp_cli: Path) -> None:
+    path = repo / "examples" / "pick_place.mcap"
+    config = tmp_path / "gate.toml"
+    config.write_text('preset = "official"\nreset_after = 2\n')
+    code, lines, row = cli(adp_cli, tmp_path, path, "--config", str(config))
+    from_path = adp.replay(path, config=config)
+    check_same(from_path, code, lines, row)
+    from_dict = adp.replay(path, config={"preset": "official", "reset_after": 2})
+    assert from_dict.decisions == from_path.decisions
+    explicit = adp.replay(
+        path, actions_topic="/adp/actions", pose_topic="/adp/ee_pose", field={"pose": "pose.position"}
+    )
+    assert explicit.decisions == adp.replay(path).decisions
+
+
+def test_streams_that_cannot_seek(repo: Path) -> None:
+    data = (repo / "examples" / "pick_place.mcap").read_bytes()
+
+    class Pipe(io.RawIOBase):
+        def __init__(self) -> None:
+            self.inner = io.BytesIO(data)
+
+        def readable(self) -> bool:
+            return True
+
+        def readinto(self, b: Any) -> int:
+            chunk = self.inner.read(min(len(b), 1000))
+            b[: len(chunk)] = chunk
+            return len(chunk)
+
+    r = adp.replay(Pipe(), label="pipe")
+    assert r.decisions == adp.replay(data).decisions
+    assert r.report["path"] == "pipe"
+
+
+def test_to_arrow(repo: Path) -> None:
+    r = adp.replay(repo / "examples" / "pick_place.mcap")
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        with pytest.raises(ImportError, match="pyarrow"):
+            r.to_arrow()
+        return
+    table = r.to_arrow()
+    numpy = r.to_numpy()
+    assert table.column_names == list(numpy)
+    assert table.num_rows == len(r)
+    for name in ("window", "log_time", "state", "reason", "streak", "pruned"):
+        assert table.column(name).to_pylist() == list(numpy[name].tolist())
+    deltas = table.column("delta").to_pylist()
+    assert [d is None for d in deltas] == list(np.isnan(numpy["delta"]))
+    assert table.column("raw").null_count == int(np.sum(numpy["raw"] == ""))
