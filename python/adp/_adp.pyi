@@ -19,6 +19,7 @@ __all__ = [
     "flops",
     "flops_model",
     "keep_count",
+    "replay",
     "score",
     "score_hidden",
     "select",
@@ -305,6 +306,7 @@ def replay(
     no_audit: bool = False,
     label: Optional[str] = None,
 ) -> Replay: ...
+
 @final
 class Replay:
     @property

@@ -97,11 +97,13 @@ def _needs(module: str, extra: str) -> Any:
         return importlib.import_module(module)
     except ImportError as e:
         raise ImportError(
-            f"{module} is needed for this ({e}); install it with pip install \"adp-py[{extra}]\""
+            f'{module} is needed for this ({e}); install it with pip install "adp-py[{extra}]"'
         ) from e
 
 
-def replay_episode(source: Any, path: str, options: Optional[ReplayOptions] = None) -> dict[str, Any]:
+def replay_episode(
+    source: Any, path: str, options: Optional[ReplayOptions] = None
+) -> dict[str, Any]:
     """One episode's row: ``adp.replay(source, label=path, **options).report``'s row
     fields, or, when the file cannot be replayed, a row with outcome ``failed`` and the
     reason in ``error`` (as ``adp-cli replay`` reports it for one of several files)."""
@@ -126,9 +128,13 @@ class FleetAudit:
     options: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def of(cls, rows: Iterable[Mapping[str, Any]], options: Optional[ReplayOptions] = None) -> FleetAudit:
+    def of(
+        cls, rows: Iterable[Mapping[str, Any]], options: Optional[ReplayOptions] = None
+    ) -> FleetAudit:
         """The audit of episode rows (in any order)."""
-        episodes = sorted(({k: r[k] for k in EPISODE_COLUMNS} for r in rows), key=lambda r: r["path"])
+        episodes = sorted(
+            ({k: r[k] for k in EPISODE_COLUMNS} for r in rows), key=lambda r: r["path"]
+        )
         totals = task_totals(episodes)
         return cls(
             episodes,

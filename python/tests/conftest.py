@@ -70,7 +70,8 @@ def episodes() -> Any:
     spec = importlib.util.spec_from_file_location(
         "adp_test_episodes", Path(__file__).with_name("episodes.py")
     )
-    assert spec is not None and spec.loader is not None
+    assert spec is not None
+    assert spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

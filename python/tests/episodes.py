@@ -11,6 +11,8 @@ from typing import Optional
 import numpy as np
 
 STEP_NS = 50_000_000
+# Small MCAP chunks, so that a cut file keeps most of its data.
+CHUNK_BYTES = 4096
 
 POSE_STAMPED = """std_msgs/Header header
 geometry_msgs/Pose pose
@@ -83,7 +85,7 @@ def json_log(
     chunks, positions = trajectory(seed, windows)
     omega = chunks.shape[1]
     with path.open("wb") as f:
-        w = Writer(f)
+        w = Writer(f, chunk_size=CHUNK_BYTES)
         w.start()
         chunk_schema = w.register_schema(
             name="adp.ActionChunk",
@@ -143,7 +145,7 @@ def ros2_log(path: Path, seed: int, *, windows: int = 24) -> Path:
     chunks, positions = trajectory(seed, windows)
     omega = chunks.shape[1]
     with path.open("wb") as f:
-        w = Writer(f)
+        w = Writer(f, chunk_size=CHUNK_BYTES)
         array = w.register_msgdef("std_msgs/msg/Float64MultiArray", FLOAT64_MULTI_ARRAY)
         pose = w.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
         t = 10**9

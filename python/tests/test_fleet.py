@@ -39,7 +39,9 @@ def fleet(tmp_path_factory: pytest.TempPathFactory, episodes: Any) -> Path:
 
 
 @pytest.fixture(scope="module")
-def cli_rows(fleet: Path, adp_cli: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def cli_rows(
+    fleet: Path, adp_cli: Path, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Any]:
     files = sorted(str(p) for p in fleet.rglob("*.mcap"))
     assert len(files) == EPISODES
     report = tmp_path_factory.mktemp("cli") / "report.jsonl"
@@ -52,6 +54,10 @@ def cli_rows(fleet: Path, adp_cli: Path, tmp_path_factory: pytest.TempPathFactor
     assert out.returncode == 2, out.stderr  # one file is not a log
     rows = [json.loads(line) for line in report.read_text().splitlines()]
     return {"rows": rows, "stdout": out.stdout}
+
+
+# Ray's own modules warn of their deprecations; the suite turns warnings into errors.
+RAY_WARNINGS = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 
 @pytest.fixture(scope="module")
@@ -73,12 +79,15 @@ def check_rows(result: adp.fleet.FleetAudit, cli_rows: dict[str, Any]) -> None:
     for got, expected in zip(result.episodes, want):
         assert got == expected
     (failed,) = result.failed
-    assert failed["path"].endswith("ep_9999.mcap") and failed["error"]
+    assert failed["path"].endswith("ep_9999.mcap")
+    assert failed["error"]
     (damaged,) = result.damaged
-    assert damaged["path"].endswith("ep_0003.mcap") and damaged["outcome"] == "damaged"
+    assert damaged["path"].endswith("ep_0003.mcap")
+    assert damaged["outcome"] == "damaged"
     assert {t["task"] for t in result.tasks} == {*TASKS, "relabelled"}
     assert result.total["episodes"] == EPISODES
-    assert result.total["failed"] == 1 and result.total["damaged"] == 1
+    assert result.total["failed"] == 1
+    assert result.total["damaged"] == 1
     assert result.total["windows"] == sum(r["windows"] for r in result.episodes)
     # The CLI's totals table, line for line.
     stdout = cli_rows["stdout"]
@@ -86,6 +95,7 @@ def check_rows(result: adp.fleet.FleetAudit, cli_rows: dict[str, Any]) -> None:
     assert totals.startswith(result.table())
 
 
+@RAY_WARNINGS
 def test_ray_fleet_equals_the_cli(ray_cluster: Any, fleet: Path, cli_rows: dict[str, Any]) -> None:
     result = adp.fleet.audit(str(fleet))
     check_rows(result, cli_rows)

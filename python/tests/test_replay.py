@@ -17,7 +17,9 @@ import pytest
 import adp
 
 
-def cli(adp_cli: Path, tmp_path: Path, path: Path, *args: str) -> tuple[int, list[dict[str, Any]], dict[str, Any]]:
+def cli(
+    adp_cli: Path, tmp_path: Path, path: Path, *args: str
+) -> tuple[int, list[dict[str, Any]], dict[str, Any]]:
     """`adp-cli replay PATH --json --report R`: exit code, decisions, report."""
     report = tmp_path / f"{path.name}.report.jsonl"
     out = subprocess.run(
@@ -45,7 +47,9 @@ def check_same(r: adp.Replay, code: int, lines: list[dict[str, Any]], row: dict[
     for d, t, line in zip(r.decisions, r.log_times, lines):
         want = dict(line)
         assert t == want.pop("log_time")
-        assert d.to_dict() == want
+        got = d.to_dict()
+        assert got.pop("pruned") == (want["state"] == "pruned")
+        assert got == want
     table = r.to_numpy()
     assert list(table["window"]) == [line["window"] for line in lines]
     assert list(table["log_time"]) == [line["log_time"] for line in lines]
@@ -70,9 +74,11 @@ def test_bundled_episode_as_the_cli(repo: Path, adp_cli: Path, tmp_path: Path) -
     check_same(r, code, lines, row)
     assert r.outcome == "success"
     assert r.report["audit"] == "agrees"
-    assert r.report["windows"] == 32 and r.report["pruned"] == 14
+    assert r.report["windows"] == 32
+    assert r.report["pruned"] == 14
     assert r.report["gamma"] == pytest.approx(14 / 32)
-    assert r.report["ending"] == "intact" and r.report["damage"] is None
+    assert r.report["ending"] == "intact"
+    assert r.report["damage"] is None
     # Paths, bytes, bytearrays, memoryviews and file objects read the same.
     data = path.read_bytes()
     for source in (str(path), data, bytearray(data), memoryview(data), io.BytesIO(data)):
@@ -89,7 +95,7 @@ def test_bundled_episode_as_the_cli(repo: Path, adp_cli: Path, tmp_path: Path) -
 
 
 @pytest.mark.parametrize("kind", ["json", "ros2"])
-@pytest.mark.parametrize("damage", [None, 0.6, 0.97])
+@pytest.mark.parametrize("damage", [None, 0.02, 0.6, 0.97])
 def test_generated_logs_as_the_cli(
     episodes: Any, adp_cli: Path, tmp_path: Path, kind: str, damage: Any
 ) -> None:
@@ -98,13 +104,25 @@ def test_generated_logs_as_the_cli(
     path = make(tmp_path / f"{kind}.mcap", seed=3)
     if damage is not None:
         path = episodes.cut(path, tmp_path / f"{kind}-cut.mcap", damage)
+    if damage == 0.02:
+        # Nothing intact to replay: the CLI exits 2 and adp.replay raises its reason.
+        out = subprocess.run(
+            [str(adp_cli), "replay", str(path)], capture_output=True, text=True, check=False
+        )
+        assert out.returncode == 2
+        with pytest.raises(adp.LogError) as e:
+            adp.replay(path)
+        assert out.stderr.strip() == f"Error: {e.value}"
+        return
     code, lines, row = cli(adp_cli, tmp_path, path)
     r = adp.replay(path)
     check_same(r, code, lines, row)
     check_same(adp.replay(path.read_bytes(), label=str(path)), code, lines, row)
     if damage == 0.6:
-        assert r.outcome == "damaged" and r.exit_code == 3
-        assert r.report["ending"] == "damaged" and "data ended at byte" in r.report["damage"]
+        assert r.outcome == "damaged"
+        assert r.exit_code == 3
+        assert r.report["ending"] == "damaged"
+        assert "data ended at byte" in r.report["damage"]
         assert 0 < r.report["windows"] < 25
 
 
@@ -124,7 +142,8 @@ def test_audit_mismatch_as_the_cli(episodes: Any, adp_cli: Path, tmp_path: Path)
     code, lines, row = cli(adp_cli, tmp_path, path)
     r = adp.replay(path)
     check_same(r, code, lines, row)
-    assert r.outcome == "mismatch" and r.exit_code == 1
+    assert r.outcome == "mismatch"
+    assert r.exit_code == 1
     assert r.report["audit"] == "mismatch"
     assert r.report["first_divergence"] == flipped
     assert r.report["first_divergence_what"].startswith("state")
@@ -165,14 +184,17 @@ def test_bad_input_raises_what_the_cli_refuses(
 def test_config_dict_and_fields(repo: Path, tmp_path: Path, adp_cli: Path) -> None:
     path = repo / "examples" / "pick_place.mcap"
     config = tmp_path / "gate.toml"
-    config.write_text('preset = "official"\nreset_after = 2\n')
+    config.write_text('preset = "official"\nreset_limit = 2\n')
     code, lines, row = cli(adp_cli, tmp_path, path, "--config", str(config))
     from_path = adp.replay(path, config=config)
     check_same(from_path, code, lines, row)
-    from_dict = adp.replay(path, config={"preset": "official", "reset_after": 2})
+    from_dict = adp.replay(path, config={"preset": "official", "reset_limit": 2})
     assert from_dict.decisions == from_path.decisions
     explicit = adp.replay(
-        path, actions_topic="/adp/actions", pose_topic="/adp/ee_pose", field={"pose": "pose.position"}
+        path,
+        actions_topic="/adp/actions",
+        pose_topic="/adp/ee_pose",
+        field={"pose": "pose.position"},
     )
     assert explicit.decisions == adp.replay(path).decisions
 

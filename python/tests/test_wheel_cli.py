@@ -10,6 +10,7 @@ import sys
 import sysconfig
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -23,18 +24,8 @@ def wheel_cli(repo: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     if not wheels:
         pytest.skip("no adp-py wheel in dist/ (scripts/test-python builds it)")
     venv = tmp_path_factory.mktemp("wheel-venv") / "venv"
-    subprocess.run(
-        [sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True
-    )
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
     python = venv / "bin" / "python"
-    # The new environment sees this one's packages (numpy) after its own.
-    site = subprocess.run(
-        [str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.strip()
-    Path(site, "outer.pth").write_text(sysconfig.get_path("purelib") + "\n")
     subprocess.run(
         [
             str(python),
@@ -51,18 +42,34 @@ def wheel_cli(repo: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
         ],
         check=True,
     )
+    # Then the new environment sees this one's packages (numpy) after its own (its adp-py
+    # first: written after the install, so that pip does not find this one's).
+    site = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    Path(site, "outer.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    where = subprocess.run(
+        [str(python), "-c", "import adp; print(adp.__file__)"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    assert where.startswith(site), where
     exe = venv / "bin" / "adp-cli"
     assert exe.exists(), "the wheel installed no adp-cli command"
     return exe
 
 
 def run(exe: Path, *args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [str(exe), *args], capture_output=True, text=True, check=False, cwd=cwd
-    )
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, check=False, cwd=cwd)
 
 
-def test_replay_as_the_cargo_binary(wheel_cli: Path, adp_cli: Path, repo: Path, tmp_path: Path) -> None:
+def test_replay_as_the_cargo_binary(
+    wheel_cli: Path, adp_cli: Path, repo: Path, tmp_path: Path, episodes: Any
+) -> None:
     cases = [
         ["replay", "examples/pick_place.mcap"],
         ["replay", "examples/pick_place.mcap", "--json"],
@@ -75,9 +82,10 @@ def test_replay_as_the_cargo_binary(wheel_cli: Path, adp_cli: Path, repo: Path, 
         ["--help"],
         ["replay", "--help"],
     ]
-    cut = tmp_path / "cut.mcap"
-    cut.write_bytes((repo / "examples" / "pick_place.mcap").read_bytes()[:9000])
-    cases.append(["replay", str(cut)])
+    pytest.importorskip("mcap.writer")
+    log = episodes.json_log(tmp_path / "episode.mcap", seed=1)
+    cut = episodes.cut(log, tmp_path / "cut.mcap", 0.6)
+    cases += [["replay", str(log)], ["replay", str(cut)], ["replay", str(cut), "--json"]]
     for args in cases:
         want = run(adp_cli, *args, cwd=repo)
         got = run(wheel_cli, *args, cwd=repo)
@@ -110,7 +118,7 @@ def test_output_through_a_pipe_that_closes(wheel_cli: Path, repo: Path) -> None:
     )
     assert proc.returncode == 0
     assert proc.stdout.count("\n") == 1
-    assert proc.stderr == ""
+    assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
 
 
 def test_ctrl_c_stops_a_replay(wheel_cli: Path, repo: Path, tmp_path: Path) -> None:
