@@ -118,7 +118,8 @@ def test_output_through_a_pipe_that_closes(wheel_cli: Path, repo: Path) -> None:
     )
     assert proc.returncode == 0
     assert proc.stdout.count("\n") == 1
-    assert "Traceback" not in proc.stderr and "Error" not in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "Error" not in proc.stderr
 
 
 def test_ctrl_c_stops_a_replay(wheel_cli: Path, repo: Path, tmp_path: Path) -> None:
