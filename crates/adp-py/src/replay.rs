@@ -12,11 +12,12 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-use adp_cli::cli::{ReplayArgs, TopicArgs};
+use adp_cli::cli::{Format, ReplayArgs, TopicArgs};
 use adp_cli::commands::replay::{Plan, plan_with};
-use adp_cli::engine::{Mode, Record};
+use adp_cli::engine::Record;
 use adp_cli::episode::Report;
 use adp_cli::replay::{Observer, Opener, Source};
+use adp_core::config::Source as Mode;
 use adp_core::{Config, State};
 use adp_log::Event;
 use numpy::IntoPyArray;
@@ -348,6 +349,7 @@ pub fn replay(
             decision_topic,
             field: fields(field)?,
         },
+        format: Format::Json,
         json: false,
         csv: false,
         plot: None,
