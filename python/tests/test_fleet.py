@@ -6,6 +6,7 @@ rows, not failures."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
@@ -120,3 +121,23 @@ def test_totals_are_sums_of_rows(fleet: Path) -> None:
         assert t["gamma"] == pytest.approx(t["pruned"] / t["windows"])
         cost = adp.flops(0.75, t["gamma"], "openvla-oft-7b")
         assert t["flops_saved"] == pytest.approx(1 - cost["mean_flops"] / cost["base_flops"])
+
+
+def test_doc_snippets_run(
+    fleet: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # docs/fleet.md's Python blocks (but those after `<!-- not run -->`, which need a
+    # cluster and a bucket), in a folder whose `fleet/` is the generated fleet.
+    pytest.importorskip("pyarrow")
+    doc = Path(__file__).resolve().parents[2] / "docs" / "fleet.md"
+    blocks = re.findall(r"(<!-- not run -->\s*\n)?```python\n(.*?)```", doc.read_text(), re.S)
+    snippets = [code for skip, code in blocks if not skip]
+    assert snippets
+    (tmp_path / "fleet").symlink_to(fleet)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {"__name__": "docs"}
+    for i, code in enumerate(snippets):
+        exec(compile(code, f"fleet.md, snippet {i + 1}", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert "all tasks" in out
+    assert "ep_9999.mcap failed" in out
