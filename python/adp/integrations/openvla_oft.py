@@ -152,14 +152,12 @@ class Attachment:
         gate: adp.Gate,
         positions: str,
         signatures: dict[str, inspect.Signature],
-        enabled: bool = True,
     ) -> None:
         self._model = weakref.ref(model)
         self._backbone = backbone
         self.selector = selector
         self.gate = gate
         self.positions = positions
-        self.enabled = enabled
         self.last_indices: Optional[torch.Tensor] = None
         self.last_scores: Optional[torch.Tensor] = None
         self.forwards = 0
@@ -197,7 +195,7 @@ class Attachment:
     def pruned(self) -> bool:
         """Whether the next ``predict_action`` call prunes: the gate's state for the
         window about to run is ``pruned`` (and ρ < 1: ρ ≥ 1 keeps every patch)."""
-        return self.enabled and self.ratio < 1.0 and self.gate.pruned
+        return self.ratio < 1.0 and self.gate.pruned
 
     def views(self) -> list[int]:
         """The view sizes ``[P] * C`` the model's vision backbone reports now."""
@@ -444,7 +442,7 @@ def _token_ids(input_ids: Any) -> torch.Tensor:
 
 def _settings(
     gate: Optional[adp.Gate], config: Any, ratio: Optional[float], split: Split
-) -> tuple[adp.Gate, float, Split, bool]:
+) -> tuple[adp.Gate, float, Split]:
     if gate is not None and config is not None:
         raise InvalidValueError(
             "gate, config: pass one of them (a gate from a config is adp.Gate.from_config(config))"
@@ -473,8 +471,7 @@ def _settings(
         )
     if split is None:
         split = settings.get("split")
-    enabled = settings.get("enabled", True) is not False
-    return gate, float(ratio), split, enabled
+    return gate, float(ratio), split
 
 
 def attach(
@@ -512,10 +509,10 @@ def attach(
             f"model: adp is attached to this {type(model).__name__} already; detach that "
             "handle first"
         )
-    gate, ratio, split, enabled = _settings(gate, config, ratio, split)
+    gate, ratio, split = _settings(gate, config, ratio, split)
     selector = at.VisionSelector(layer, ratio=min(ratio, 1.0), split=split)
     selector.ratio = ratio
-    handle = Attachment(model, backbone, selector, gate, positions, signatures, enabled)
+    handle = Attachment(model, backbone, selector, gate, positions, signatures)
     views = handle.views()
     _check_split(split, len(views))
     handle.kept()  # the quotas must settle for these views (SPEC §6), or raise now

@@ -334,6 +334,15 @@ def test_config_gives_gate_ratio_and_split(
         views = [ov.PATCHES] * 2
         assert kept.numel() == adp.keep_count(0.3, sum(views))
         assert int((kept < views[0]).sum()) == adp.view_quotas(kept.numel(), views, [0.25, 0.75])[0]
+    # The reference's static pruning (use_dynamic_visual_strategy = false): the gate
+    # from that config prunes every window.
+    static = {"qk_keep_ratio": 0.5, "use_dynamic_visual_strategy": False}
+    with openvla_oft.attach(model, config=static) as handle:
+        for _ in range(2):
+            assert handle.pruned
+            ov.predict(model, heads, "l1", False, **ov.inputs(2))
+            assert handle.last_indices is not None
+            handle.gate.decide(1.0)
     with openvla_oft.attach(model, config=reference, ratio=0.5, split=None) as handle:
         assert handle.ratio == 0.5
         assert handle.split == [0.25, 0.75]
