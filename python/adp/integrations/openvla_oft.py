@@ -147,14 +147,12 @@ class Attachment:
     def __init__(
         self,
         model: Any,
-        backbone: Any,
         selector: at.VisionSelector,
         gate: adp.Gate,
         positions: str,
         signatures: dict[str, inspect.Signature],
     ) -> None:
         self._model = weakref.ref(model)
-        self._backbone = backbone
         self.selector = selector
         self.gate = gate
         self.positions = positions
@@ -179,7 +177,16 @@ class Attachment:
     @property
     def attached(self) -> bool:
         """Whether the model is still patched."""
-        return bool(self._patches)
+        return any(ref() is not None for ref, *_ in self._patches)
+
+    @property
+    def _backbone(self) -> Any:
+        # Read at each call: the model's vision backbone may be replaced after attach
+        # (upstream's FiLM wrapper is applied that way).
+        backbone = getattr(self.model, "vision_backbone", None)
+        if backbone is None:
+            raise InvalidValueError("model: the attached model is gone")
+        return backbone
 
     @property
     def ratio(self) -> float:
@@ -503,7 +510,7 @@ def attach(
     """
     if positions not in ("compact", "original"):
         raise InvalidValueError(f"positions: expected 'compact' or 'original', got {positions!r}")
-    backbone, layer, signatures = _check_model(model)
+    _, layer, signatures = _check_model(model)
     if model in _attached:
         raise InputTypeError(
             f"model: adp is attached to this {type(model).__name__} already; detach that "
@@ -512,7 +519,7 @@ def attach(
     gate, ratio, split = _settings(gate, config, ratio, split)
     selector = at.VisionSelector(layer, ratio=min(ratio, 1.0), split=split)
     selector.ratio = ratio
-    handle = Attachment(model, backbone, selector, gate, positions, signatures)
+    handle = Attachment(model, selector, gate, positions, signatures)
     views = handle.views()
     _check_split(split, len(views))
     handle.kept()  # the quotas must settle for these views (SPEC §6), or raise now

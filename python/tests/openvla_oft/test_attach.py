@@ -250,9 +250,11 @@ def test_original_positions_equal_masking_the_dropped_patches(
 
 
 def test_film(ov: SimpleNamespace, upstream: SimpleNamespace, heads: SimpleNamespace) -> None:
-    """FiLM on (upstream's FiLMedPrismaticVisionBackbone): full is unchanged, pruned
-    keeps the reference patches of the FiLM-conditioned features."""
+    """FiLM on (upstream's FiLMedPrismaticVisionBackbone, applied after attach as
+    upstream's get_vla applies it after loading): pruned keeps the reference patches of
+    the FiLM-conditioned features, full is unchanged."""
     model = ov.build(upstream, seed=3)
+    early = openvla_oft.attach(model, gate=pruned_gate(), ratio=0.5, split=[0.4, 0.6])
     model.vision_backbone = upstream.film.FiLMedPrismaticVisionBackbone(
         vision_backbone=model.vision_backbone, llm_dim=ov.HIDDEN
     )
@@ -270,15 +272,15 @@ def test_film(ov: SimpleNamespace, upstream: SimpleNamespace, heads: SimpleNames
                 use_film=True,
             )
 
+    with ov.LanguageModelInputs(model) as lm:
+        run()
+    got = early.last_indices[0].tolist()
+    early.detach()
     with Capture(model) as seen:
         want_actions, _ = run()
     with openvla_oft.attach(model):
         assert np.array_equal(run()[0], want_actions)
     scores = brute_force(model, seen.text[0], seen.vision[0])
-    with openvla_oft.attach(model, gate=pruned_gate(), ratio=0.5, split=[0.4, 0.6]) as h:
-        with ov.LanguageModelInputs(model) as lm:
-            run()
-        got = h.last_indices[0].tolist()
     views = [ov.PATCHES] * 2
     assert_same_selection(got, reference_kept(scores, 0.5, views, [0.4, 0.6]), scores, views)
     # BOS, the kept half, proprio, 16 prompt tokens and the empty one, 56 actions, stop
