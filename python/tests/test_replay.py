@@ -8,6 +8,7 @@ import io
 import json
 import math
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -236,3 +237,44 @@ def test_to_arrow(repo: Path) -> None:
     deltas = table.column("delta").to_pylist()
     assert [d is None for d in deltas] == list(np.isnan(numpy["delta"]))
     assert table.column("raw").null_count == int(np.sum(numpy["raw"] == ""))
+
+
+def test_ctrl_c_interrupts_a_replay(repo: Path) -> None:
+    # A replay from a slow stream, interrupted by SIGINT: KeyboardInterrupt comes out of
+    # adp.replay at once, not after the log is read.
+    script = """
+import io, signal, sys, threading, time, os
+import adp
+
+data = open(sys.argv[1], "rb").read()
+
+class Slow(io.RawIOBase):
+    def __init__(self):
+        self.inner = io.BytesIO(data * 1000)
+    def readable(self):
+        return True
+    def readinto(self, b):
+        time.sleep(0.01)
+        chunk = self.inner.read(min(len(b), 64))
+        b[: len(chunk)] = chunk
+        return len(chunk)
+
+threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+start = time.monotonic()
+try:
+    adp.replay(Slow(), label="slow")
+except KeyboardInterrupt:
+    print("interrupted after", round(time.monotonic() - start, 1))
+    sys.exit(0)
+sys.exit(1)
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(repo / "examples" / "pick_place.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("interrupted after")
+    assert float(out.stdout.split()[-1]) < 5
