@@ -26,7 +26,7 @@ use std::time::Duration;
 
 use adp::core::config::Source as Motion;
 use adp::log::{EpisodeWriter, WriterOptions};
-use adp_cli::engine::{Engine, Input, source_name};
+use adp_cli::engine::{Engine, Input};
 use adp_cli::replay::{Ignore, Setup, Source, replay};
 use adp_testkit::cdr::{float64_multiarray, pose_stamped};
 use adp_testkit::ros2::{multiarray_definition, pose_stamped_definition};
@@ -198,7 +198,7 @@ fn bench(c: &mut Criterion) {
             .unwrap()
             .collect();
     for (mode, preset) in [(Motion::Observed, "official"), (Motion::Commanded, "paper")] {
-        g.bench_function(format!("loop/{}", source_name(mode)), |b| {
+        g.bench_function(format!("loop/{mode}"), |b| {
             b.iter(|| {
                 let mut engine = Engine::new(adp::core::Gate::preset(preset).unwrap(), mode, None);
                 let mut n = 0u64;

@@ -15,11 +15,8 @@
 //! cargo run -p adp-cli --release -- replay examples/pick_place.mcap
 //! ```
 
-use adp::core::{Decision, Gate, State};
-use adp::log::{
-    EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState, LoggedThresholds,
-    WriterOptions,
-};
+use adp::core::Gate;
+use adp::log::{EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
 use adp_testkit::synthetic::pick_and_place;
 
 /// Nanoseconds per control step (20 Hz).
@@ -30,29 +27,6 @@ const DECODE_NS: u64 = 30_000_000;
 const DECIDE_NS: u64 = 1_000_000;
 /// The episode starts at this log time (an arbitrary wall-clock instant).
 const START_NS: u64 = 1_700_000_000_000_000_000;
-
-fn logged(d: &Decision) -> LoggedDecision {
-    let state = |s: State| match s {
-        State::Full => LoggedState::Full,
-        State::Pruned => LoggedState::Pruned,
-    };
-    let reason = d
-        .reason
-        .as_str()
-        .parse::<LoggedReason>()
-        .unwrap_or(LoggedReason::Baseline);
-    let mut out = LoggedDecision::new(d.window, state(d.state), reason);
-    out.delta = d.delta;
-    out.thresholds = LoggedThresholds {
-        mean: d.thresholds.mean,
-        ema: d.thresholds.ema,
-        max: d.thresholds.max,
-        min: d.thresholds.min,
-    };
-    out.raw = d.raw.map(state);
-    out.streak = Some(d.streak);
-    out
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
@@ -92,7 +66,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let decision = gate.close_window();
         t += DECIDE_NS;
-        w.write_decision(t, &logged(&decision))?;
+        w.write_decision(t, &LoggedDecision::from(&decision))?;
     }
     w.finish()?;
     println!(

@@ -11,17 +11,24 @@ from typing import Any
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-# The project's shared test data lives beside the repository (``../shared`` of its root).
+# Third-party test data lives beside the repository (``../shared`` of its root); a test
+# that needs it asks for it with ``shared_data`` and is skipped where it is absent.
 SHARED = REPO.parent / "shared"
-GATE_VECTORS = SHARED / "testdata" / "gate-vectors" / "official.jsonl"
+# The project's own golden data is in the repository.
+GATE_VECTORS = REPO / "crates" / "adp-core" / "tests" / "data" / "gate-vectors" / "official.jsonl"
+
+
+def shared_data(*parts: str) -> Path:
+    """The path of third-party test data under ``../shared``; skips the calling test, with
+    a one-line message naming what is missing, when it is not there."""
+    path = SHARED.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"third-party test data missing: {path} (../shared beside the repository)")
+    return path
 
 
 @pytest.fixture(scope="session")
 def gate_vectors() -> list[dict[str, Any]]:
-    if not GATE_VECTORS.exists():
-        pytest.fail(
-            f"gate vectors missing: {GATE_VECTORS} (shared test data beside the repository)"
-        )
     with GATE_VECTORS.open() as f:
         return [json.loads(line) for line in f if line.strip()]
 

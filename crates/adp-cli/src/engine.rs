@@ -28,14 +28,6 @@ pub use adp_log::Input;
 use adp_log::{Opening, PoseEvent, WindowEnd, WindowSink, Windower, Windowing};
 use anyhow::{Context, Result};
 
-/// The name of a source of motion, as `--mode` takes it: `"commanded"` or `"observed"`.
-pub fn source_name(source: Source) -> &'static str {
-    match source {
-        Source::Commanded => "commanded",
-        Source::Observed => "observed",
-    }
-}
-
 /// A decision with the log time at which it was made: the time of the last message it
 /// depends on (the closed window's chunk in commanded mode, its last pose in observed mode).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use adp_core::config::Source as MotionSource;
-use adp_core::{Gate, GateConfig, Reason, State};
+use adp_core::{Gate, GateConfig, State};
 use adp_log::{Ending, Event, EventReader, LoggedDecision, ReadOptions, ReadReport, Role};
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::ProgressBar;
@@ -464,11 +464,8 @@ fn logged(log_time: u64, d: &LoggedDecision) -> Logged {
     Logged {
         window: d.window,
         log_time,
-        state: match d.state {
-            adp_log::LoggedState::Full => State::Full,
-            adp_log::LoggedState::Pruned => State::Pruned,
-        },
-        reason: d.reason.as_str().parse::<Reason>().ok(),
+        state: d.state,
+        reason: Some(d.reason),
         delta: d.delta,
     }
 }

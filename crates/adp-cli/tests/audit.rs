@@ -5,15 +5,15 @@
 
 mod common;
 
-use adp_core::GateConfig;
-use adp_log::{LoggedDecision, LoggedState};
+use adp_core::{GateConfig, State};
+use adp_log::LoggedDecision;
 use common::*;
 
 fn setup(seed: u64, windows: usize) -> (Episode, Vec<LoggedDecision>) {
     let e = episode(seed, windows, 8);
     let decisions = observed_decisions(&e, GateConfig::preset("official").unwrap())
         .iter()
-        .map(logged)
+        .map(LoggedDecision::from)
         .collect();
     (e, decisions)
 }
@@ -65,8 +65,8 @@ fn a_flipped_state_is_the_first_divergence() {
     let d = &mut decisions[k - 2]; // the decision for window k
     assert_eq!(d.window, k as u64);
     d.state = match d.state {
-        LoggedState::Full => LoggedState::Pruned,
-        LoggedState::Pruned => LoggedState::Full,
+        State::Full => State::Pruned,
+        State::Pruned => State::Full,
     };
     let dir = TempDir::new("audit-state");
     let log = log_with(&dir, &e, decisions);
@@ -223,8 +223,8 @@ fn many_files_mismatch_wins_over_success() {
     );
     let mut bad_decisions = decisions;
     bad_decisions[3].state = match bad_decisions[3].state {
-        LoggedState::Full => LoggedState::Pruned,
-        LoggedState::Pruned => LoggedState::Full,
+        State::Full => State::Pruned,
+        State::Pruned => State::Full,
     };
     let bad = dir.file(
         "bad.mcap",

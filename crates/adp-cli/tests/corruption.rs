@@ -8,6 +8,7 @@
 mod common;
 
 use adp_core::GateConfig;
+use adp_log::LoggedDecision;
 use common::*;
 
 const MAGIC: usize = 8;
@@ -39,7 +40,7 @@ fn valid_log() -> (Vec<u8>, usize) {
     let e = episode(21, 40, 8);
     let decisions = observed_decisions(&e, GateConfig::preset("official").unwrap());
     let opts = JsonLog {
-        decisions: decisions.iter().map(logged).collect(),
+        decisions: decisions.iter().map(LoggedDecision::from).collect(),
         chunk_size: Some(4096),
         ..JsonLog::default()
     };

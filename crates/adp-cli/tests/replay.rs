@@ -5,6 +5,7 @@
 mod common;
 
 use adp_core::GateConfig;
+use adp_log::LoggedDecision;
 use common::*;
 
 fn official() -> GateConfig {
@@ -345,7 +346,7 @@ fn write_adds_replayed_decisions() {
     let e = episode(21, 12, 8);
     let decisions: Vec<_> = observed_decisions(&e, official())
         .iter()
-        .map(logged)
+        .map(LoggedDecision::from)
         .collect();
     let dir = TempDir::new("write");
     let log = dir.file(

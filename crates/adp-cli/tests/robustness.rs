@@ -1,5 +1,6 @@
-//! Bad input end to end: the MCAP conformance files (stored, and rebuilt from their record
-//! lists since the stored ones may be Git LFS pointers), logs cut at many offsets, and
+//! Bad input end to end: the MCAP conformance files (third-party, beside the repository:
+//! the stored upstream files, and every variant rebuilt from its record list, the `pad`
+//! ones without a stored file too; skipped without them), logs cut at many offsets, and
 //! garbage. Never a panic or a hang; exit codes as documented (0, 2 or 3; never 1 from
 //! damage alone).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -23,7 +24,10 @@ fn assert_one_line_reason(r: &Run, name: &str) {
 
 #[test]
 fn stored_conformance_files_exit_2_with_one_line() {
-    let files = conformance_files();
+    let Some(files) = conformance_files() else {
+        return;
+    };
+    assert!(files.len() >= 208, "{} stored files", files.len());
     for f in &files {
         let r = run(["replay", f.to_str().unwrap()]);
         // None holds robot actions: nothing to replay.
@@ -35,11 +39,9 @@ fn stored_conformance_files_exit_2_with_one_line() {
 #[test]
 fn rebuilt_conformance_files_exit_2_with_one_line() {
     let dir = TempDir::new("conformance");
-    let specs: Vec<_> = conformance_files()
-        .into_iter()
-        .map(|p| p.with_extension("json"))
-        .filter(|p| p.is_file())
-        .collect();
+    let Some(specs) = adp_testkit::conformance_files("json") else {
+        return;
+    };
     let mut inspected = 0;
     for spec_path in &specs {
         let name = spec_path.file_name().unwrap().to_string_lossy().to_string();
@@ -154,7 +156,7 @@ fn json_log_cut_anywhere() {
     let e = episode(40, 30, 8);
     let decisions = observed_decisions(&e, GateConfig::preset("official").unwrap())
         .iter()
-        .map(logged)
+        .map(adp_log::LoggedDecision::from)
         .collect();
     let bytes = json_log(
         &e,

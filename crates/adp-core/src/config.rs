@@ -24,45 +24,41 @@
 //! # Ok::<(), adp_core::Error>(())
 //! ```
 
+use std::fmt;
+
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
+use strum::{Display, IntoStaticStr, VariantArray};
 
 use crate::decision::State;
 use crate::kinematics::{Frame, Kinematics, RotationParam};
 use crate::motion::{Accumulation, Distance, Motion};
+pub use crate::rule::RuleKind;
 use crate::rule::{History, Middle, Rule, Ties};
 use crate::{Error, Result};
 
 /// Where the gate's motion comes from by default (a caller may feed either).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    Display,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
 pub enum Source {
     /// Measured end-effector poses (the reference code).
     #[default]
     Observed,
     /// Commanded action chunks through forward kinematics (the paper).
     Commanded,
-}
-
-/// Which rule, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RuleKind {
-    /// Cumulative mean.
-    Mean,
-    /// Exponential moving average.
-    Ema,
-    /// Adjacent extrema.
-    #[default]
-    Extrema,
-    /// Always pruned.
-    Always,
-    /// Never pruned.
-    Never,
-    /// `periodic_on` pruned, then `periodic_off` full.
-    Periodic,
-    /// Pruned with probability `p`.
-    Random,
 }
 
 /// Every knob of the gate (SPEC §2–4), flat. Defaults are the `official` preset.
@@ -284,6 +280,22 @@ impl GateConfig {
             translation_scale: self.translation_scale,
             rotation_scale: self.rotation_scale,
         }
+    }
+}
+
+/// The gate in one line: the rule and its knobs, the distance, cold start, reset and the
+/// state of window 1, e.g. `extrema rule (τ = 3, reference ties, reference history, middle
+/// prune), net distance, cold start 0, reset after 3 pruned, window 1 full`.
+impl fmt::Display for GateConfig {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}, {} distance, ", self.rule(), self.distance)?;
+        write!(f, "cold start {}, ", self.cold_start)?;
+        if self.reset {
+            write!(f, "reset after {} pruned", self.reset_limit)?;
+        } else {
+            f.write_str("no reset")?;
+        }
+        write!(f, ", window 1 {}", self.initial_state)
     }
 }
 

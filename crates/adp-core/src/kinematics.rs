@@ -32,8 +32,21 @@ use serde::{Deserialize, Serialize};
 pub const ACTION_DIM: usize = 7;
 
 /// The frame in which a step's delta is applied (SPEC §2).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    strum::Display,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum Frame {
     /// Right-multiply: the delta is expressed in the end effector's own frame (paper).
     #[default]
@@ -47,8 +60,21 @@ pub enum Frame {
 /// Order of elementary rotations for Euler angles. The angles are always `(Δφ, Δθ, Δψ)`
 /// about `x`, `y`, `z`; the order names the product: `Xyz` is `R = Rx(Δφ)·Ry(Δθ)·Rz(Δψ)`,
 /// `Zyx` is `R = Rz(Δψ)·Ry(Δθ)·Rx(Δφ)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    strum::Display,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
 pub enum EulerOrder {
     /// `Rx·Ry·Rz` (the paper's default).
     #[default]
@@ -90,14 +116,7 @@ impl EulerOrder {
 
     /// The order's name, as the config spells it (`"xyz"`, ...).
     pub fn name(self) -> &'static str {
-        match self {
-            EulerOrder::Xyz => "xyz",
-            EulerOrder::Xzy => "xzy",
-            EulerOrder::Yxz => "yxz",
-            EulerOrder::Yzx => "yzx",
-            EulerOrder::Zxy => "zxy",
-            EulerOrder::Zyx => "zyx",
-        }
+        self.into()
     }
 }
 
@@ -234,6 +253,13 @@ pub struct Kinematics {
     pub translation_scale: f64,
     /// Scale `s_r` applied to `(Δφ, Δθ, Δψ)` (radians per unit action).
     pub rotation_scale: f64,
+}
+
+/// The kinematics in a few words: `body frame, xyz rotations`.
+impl std::fmt::Display for Kinematics {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} frame, {} rotations", self.frame, self.rotation)
+    }
 }
 
 impl Default for Kinematics {

@@ -16,6 +16,12 @@
 //! - Baselines for ablations: [`Rule::Always`], [`Rule::Never`],
 //!   [`Rule::Periodic`], [`Rule::Random`] (seeded, reproducible).
 //!
+//! Each rule describes itself: its [`name`](Rule::name) (the config's `rule` key, also
+//! [`RuleKind`]), a one-line description with its knobs ([`Display`](std::fmt::Display)),
+//! and the names of the thresholds it compares δ with, in column order
+//! ([`Rule::thresholds`]). Renderers, the log format and the bindings read these, so a new
+//! rule is a change to this crate only.
+//!
 //! ```
 //! use adp_core::rule::{Rule, RuleState, Ties, History, Middle};
 //! use adp_core::{Reason, State};
@@ -30,7 +36,10 @@
 
 use std::collections::VecDeque;
 
+use std::fmt;
+
 use serde::{Deserialize, Serialize};
+use strum::{Display, EnumDiscriminants, IntoStaticStr, VariantArray};
 
 use crate::decision::{Reason, State, Thresholds};
 use crate::{Error, Result};
@@ -39,8 +48,21 @@ use crate::{Error, Result};
 pub const MAX_TAU: u32 = 4096;
 
 /// Tie and strictness convention at the lower extremum.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    Display,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum Ties {
     /// Full iff `δ < min(P)` (strict; the reference code).
     #[default]
@@ -50,8 +72,21 @@ pub enum Ties {
 }
 
 /// How much history the extrema rule needs, and compares with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    Display,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum History {
     /// Needs `max(3, τ)` deltas; compares with the previous `max(3, τ) − 1`.
     #[default]
@@ -61,8 +96,21 @@ pub enum History {
 }
 
 /// What the extrema rule answers between its thresholds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    Serialize,
+    Deserialize,
+    Display,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum Middle {
     /// Keep the current state (reference `adjacent_last_state = true`).
     Hold,
@@ -71,9 +119,26 @@ pub enum Middle {
     Prune,
 }
 
-/// A rule, with its parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// A rule, with its parameters. [`RuleKind`] is the same list without the parameters,
+/// derived from this one.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, EnumDiscriminants)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
+#[strum_discriminants(
+    name(RuleKind),
+    vis(pub),
+    derive(
+        Hash,
+        Default,
+        Serialize,
+        Deserialize,
+        Display,
+        IntoStaticStr,
+        VariantArray
+    ),
+    serde(rename_all = "lowercase"),
+    strum(serialize_all = "lowercase"),
+    doc = "Which rule, by name (the config's `rule` key): a [`Rule`] without its parameters."
+)]
 pub enum Rule {
     /// Pruned iff `δ_i ≥ mean(δ_1 … δ_i)`.
     Mean,
@@ -83,6 +148,7 @@ pub enum Rule {
         alpha: f64,
     },
     /// Adjacent extrema over a window of `tau` deltas.
+    #[strum_discriminants(default)]
     Extrema {
         /// Window length τ ≥ 2 (the newest delta plus τ − 1 before it).
         tau: u32,
@@ -111,6 +177,11 @@ pub enum Rule {
         /// Seed of the generator (SplitMix64).
         seed: u64,
     },
+}
+
+impl RuleKind {
+    /// Every rule, in declaration order.
+    pub const ALL: &'static [RuleKind] = <RuleKind as VariantArray>::VARIANTS;
 }
 
 impl Rule {
@@ -142,16 +213,55 @@ impl Rule {
         )
     }
 
+    /// Which rule this is, without its parameters.
+    pub fn kind(&self) -> RuleKind {
+        RuleKind::from(self)
+    }
+
     /// The name the config uses: `mean`, `ema`, `extrema`, `always`, ...
     pub fn name(&self) -> &'static str {
+        self.kind().into()
+    }
+
+    /// The names of the thresholds the rule compares δ with, in column order (each one of
+    /// [`Thresholds::NAMES`]); empty for the baselines, which compare nothing.
+    ///
+    /// ```
+    /// use adp_core::rule::Rule;
+    ///
+    /// assert_eq!(Rule::Ema { alpha: 0.5 }.thresholds(), ["ema"]);
+    /// assert!(Rule::Always.thresholds().is_empty());
+    /// ```
+    pub fn thresholds(&self) -> &'static [&'static str] {
         match self {
-            Rule::Mean => "mean",
-            Rule::Ema { .. } => "ema",
-            Rule::Extrema { .. } => "extrema",
-            Rule::Always => "always",
-            Rule::Never => "never",
-            Rule::Periodic { .. } => "periodic",
-            Rule::Random { .. } => "random",
+            Rule::Mean => &["mean"],
+            Rule::Ema { .. } => &["ema"],
+            Rule::Extrema { .. } => &["max", "min"],
+            Rule::Always | Rule::Never | Rule::Periodic { .. } | Rule::Random { .. } => &[],
+        }
+    }
+}
+
+/// The rule in one line, with its knobs: `extrema rule (τ = 3, reference ties, reference
+/// history, middle prune)`, `ema rule (α = 0.5)`, `random baseline (p = 0.5, seed 0)`.
+impl fmt::Display for Rule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Rule::Mean => f.write_str("mean rule"),
+            Rule::Ema { alpha } => write!(f, "ema rule (α = {alpha})"),
+            Rule::Extrema {
+                tau,
+                ties,
+                history,
+                middle,
+            } => write!(
+                f,
+                "extrema rule (τ = {tau}, {ties} ties, {history} history, middle {middle})"
+            ),
+            Rule::Always => f.write_str("always pruned (baseline)"),
+            Rule::Never => f.write_str("never pruned (baseline)"),
+            Rule::Periodic { on, off } => write!(f, "periodic baseline ({on} pruned, {off} full)"),
+            Rule::Random { p, seed } => write!(f, "random baseline (p = {p}, seed {seed})"),
         }
     }
 }

@@ -1,5 +1,6 @@
-//! Every case of the reference gate vectors (`shared/testdata/gate-vectors/official.jsonl`),
-//! run window by window through a gate configured from the case's reference options.
+//! Every case of the reference gate vectors (`tests/data/gate-vectors/official.jsonl`, the
+//! project's golden data; its README says what the fields mean), run window by window
+//! through a gate configured from the case's reference options.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::config::Config;
@@ -10,9 +11,9 @@ use serde_json::Value;
 fn vectors() -> Vec<Value> {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/testdata/gate-vectors/official.jsonl"
+        "/tests/data/gate-vectors/official.jsonl"
     );
-    let text = std::fs::read_to_string(path).expect("gate vectors present beside the repository");
+    let text = std::fs::read_to_string(path).expect("the gate vectors of the repository");
     text.lines()
         .filter(|l| !l.trim().is_empty())
         .map(|l| serde_json::from_str(l).unwrap())

@@ -1,15 +1,17 @@
 //! Typed events read from a log, and the decision and metadata records of the format.
 //!
-//! These are plain structs of this crate: the log layer knows nothing of the gate, and the
-//! gate (in `adp-core`) knows nothing of MCAP. Converting between [`LoggedDecision`] and the
-//! gate's own decision type is a field-by-field copy (the names are the same).
+//! The decision record speaks the gate's vocabulary: its state, reason and thresholds
+//! *are* `adp-core`'s [`State`], [`Reason`] and [`Thresholds`] (SPEC §4 names them once,
+//! there), so no second copy can drift. The log layer uses nothing else of the gate, and
+//! the gate knows nothing of MCAP. The conversions between a [`LoggedDecision`] and the
+//! gate's [`Decision`] are here, and only here.
 
 use std::collections::BTreeMap;
-use std::fmt;
-use std::str::FromStr;
 
+use adp_core::{Decision, Reason, State, Thresholds};
 use serde::{Deserialize, Serialize};
 
+use crate::error::Error;
 use crate::format::FORMAT_VERSION;
 
 /// One action: `[Δx, Δy, Δz, Δφ, Δθ, Δψ, g]` (translation, rotation, gripper; SPEC §1).
@@ -86,130 +88,6 @@ pub struct DecisionEvent {
     pub decision: LoggedDecision,
 }
 
-/// A window's vision state as logged.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LoggedState {
-    /// Every vision token.
-    Full,
-    /// Pruned vision tokens.
-    Pruned,
-}
-
-impl LoggedState {
-    /// `"full"` or `"pruned"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            LoggedState::Full => "full",
-            LoggedState::Pruned => "pruned",
-        }
-    }
-}
-
-impl fmt::Display for LoggedState {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for LoggedState {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "full" => Ok(LoggedState::Full),
-            "pruned" => Ok(LoggedState::Pruned),
-            other => Err(format!("unknown state {other:?} (expected full or pruned)")),
-        }
-    }
-}
-
-/// Why a decision came out as it did (the SPEC §4 names).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LoggedReason {
-    /// One of the first cold-start windows.
-    ColdStart,
-    /// The rule had too few deltas.
-    InsufficientHistory,
-    /// δ reached the upper threshold.
-    Above,
-    /// δ fell below the lower threshold.
-    Below,
-    /// Between the thresholds; the previous state was kept.
-    MiddleHold,
-    /// Between the thresholds; pruned.
-    MiddlePrune,
-    /// The pruned streak reached its limit.
-    StreakReset,
-    /// The window's input held NaN or ±Inf.
-    InvalidInput,
-    /// A baseline rule answered.
-    Baseline,
-}
-
-impl LoggedReason {
-    /// Every reason, in SPEC order.
-    pub const ALL: [LoggedReason; 9] = [
-        LoggedReason::ColdStart,
-        LoggedReason::InsufficientHistory,
-        LoggedReason::Above,
-        LoggedReason::Below,
-        LoggedReason::MiddleHold,
-        LoggedReason::MiddlePrune,
-        LoggedReason::StreakReset,
-        LoggedReason::InvalidInput,
-        LoggedReason::Baseline,
-    ];
-
-    /// The SPEC name, e.g. `"streak_reset"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            LoggedReason::ColdStart => "cold_start",
-            LoggedReason::InsufficientHistory => "insufficient_history",
-            LoggedReason::Above => "above",
-            LoggedReason::Below => "below",
-            LoggedReason::MiddleHold => "middle_hold",
-            LoggedReason::MiddlePrune => "middle_prune",
-            LoggedReason::StreakReset => "streak_reset",
-            LoggedReason::InvalidInput => "invalid_input",
-            LoggedReason::Baseline => "baseline",
-        }
-    }
-}
-
-impl fmt::Display for LoggedReason {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl FromStr for LoggedReason {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        LoggedReason::ALL
-            .into_iter()
-            .find(|r| r.as_str() == s)
-            .ok_or_else(|| format!("unknown reason {s:?}"))
-    }
-}
-
-/// The thresholds δ was compared with; each is `None` when the rule has none.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct LoggedThresholds {
-    /// Cumulative mean.
-    #[serde(default)]
-    pub mean: Option<f64>,
-    /// Exponential moving average.
-    #[serde(default)]
-    pub ema: Option<f64>,
-    /// Maximum of the previous deltas.
-    #[serde(default)]
-    pub max: Option<f64>,
-    /// Minimum of the previous deltas.
-    #[serde(default)]
-    pub min: Option<f64>,
-}
-
 /// A gate decision as the format stores it (schema `adp.GateDecision`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LoggedDecision {
@@ -218,17 +96,17 @@ pub struct LoggedDecision {
     /// The window whose motion it was made from: `window − 1` (0 for the first window).
     pub closed_window: u64,
     /// The state window `window` runs with.
-    pub state: LoggedState,
+    pub state: State,
     /// Why.
-    pub reason: LoggedReason,
+    pub reason: Reason,
     /// Motion δ of the closed window; `None` when there was none or it was invalid.
     pub delta: Option<f64>,
     /// Thresholds δ was compared with.
     #[serde(default)]
-    pub thresholds: LoggedThresholds,
+    pub thresholds: Thresholds,
     /// The rule's raw answer before cold start and streak reset, if logged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub raw: Option<LoggedState>,
+    pub raw: Option<State>,
     /// Consecutive pruned decisions up to and including this one, if logged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub streak: Option<u32>,
@@ -237,17 +115,82 @@ pub struct LoggedDecision {
 impl LoggedDecision {
     /// A decision for `window` with no δ, no thresholds and no raw answer;
     /// `closed_window` is set to `window − 1`.
-    pub fn new(window: u64, state: LoggedState, reason: LoggedReason) -> Self {
+    pub fn new(window: u64, state: State, reason: Reason) -> Self {
         LoggedDecision {
             window,
             closed_window: window.saturating_sub(1),
             state,
             reason,
             delta: None,
-            thresholds: LoggedThresholds::default(),
+            thresholds: Thresholds::default(),
             raw: None,
             streak: None,
         }
+    }
+}
+
+/// The record of a gate decision: every field, `streak` included.
+impl From<&Decision> for LoggedDecision {
+    fn from(d: &Decision) -> Self {
+        LoggedDecision {
+            window: d.window,
+            closed_window: d.closed_window(),
+            state: d.state,
+            reason: d.reason,
+            delta: d.delta,
+            thresholds: d.thresholds,
+            raw: d.raw,
+            streak: Some(d.streak),
+        }
+    }
+}
+
+impl From<Decision> for LoggedDecision {
+    fn from(d: Decision) -> Self {
+        LoggedDecision::from(&d)
+    }
+}
+
+/// The gate decision a record holds. A record without `streak`, or whose `closed_window`
+/// is not `window − 1`, is not one the gate could have made: an error, never a guess.
+impl TryFrom<&LoggedDecision> for Decision {
+    type Error = Error;
+
+    fn try_from(l: &LoggedDecision) -> Result<Self, Error> {
+        if l.closed_window != l.window.saturating_sub(1) {
+            return Err(Error::invalid(
+                "decision",
+                format!(
+                    "window {} has closed_window {} (expected {})",
+                    l.window,
+                    l.closed_window,
+                    l.window.saturating_sub(1)
+                ),
+            ));
+        }
+        let streak = l.streak.ok_or_else(|| {
+            Error::invalid(
+                "decision",
+                format!("window {} has no streak logged", l.window),
+            )
+        })?;
+        Ok(Decision {
+            window: l.window,
+            state: l.state,
+            reason: l.reason,
+            delta: l.delta,
+            thresholds: l.thresholds,
+            raw: l.raw,
+            streak,
+        })
+    }
+}
+
+impl TryFrom<LoggedDecision> for Decision {
+    type Error = Error;
+
+    fn try_from(l: LoggedDecision) -> Result<Self, Error> {
+        Decision::try_from(&l)
     }
 }
 

@@ -5,6 +5,10 @@
 //! Foxglove can show and plot it without a plugin. The format is described for people in
 //! `docs/log-format.md`; this module is its source of truth for code.
 
+use std::sync::LazyLock;
+
+use adp_core::{Reason, State, Thresholds};
+
 /// The version of the log format this crate writes, and the only one it reads.
 ///
 /// It is stored in each schema (a top-level `"version"` keyword and the end of `"$id"`) and
@@ -131,60 +135,57 @@ pub const END_EFFECTOR_POSE_JSONSCHEMA: &str = r#"{
 }
 "#;
 
-/// The `jsonschema` of [`GATE_DECISION_SCHEMA`], version 1.
-pub const GATE_DECISION_JSONSCHEMA: &str = r#"{
-  "$schema": "https://json-schema.org/draft/2020-12/schema",
-  "$id": "urn:adp:schema:adp.GateDecision:1",
-  "title": "adp.GateDecision",
-  "description": "A gate decision: the vision state of window `window`, made from the motion of window `closed_window` (adp log format 1).",
-  "version": 1,
-  "type": "object",
-  "properties": {
-    "window": { "type": "integer", "minimum": 1 },
-    "closed_window": {
-      "type": "integer",
-      "minimum": 0,
-      "description": "window - 1; 0 for the first window, which no motion decides"
-    },
-    "state": { "enum": ["full", "pruned"] },
-    "reason": {
-      "enum": [
-        "cold_start",
-        "insufficient_history",
-        "above",
-        "below",
-        "middle_hold",
-        "middle_prune",
-        "streak_reset",
-        "invalid_input",
-        "baseline"
-      ]
-    },
-    "delta": {
-      "type": ["number", "null"],
-      "description": "motion of the closed window; null when none or invalid"
-    },
-    "thresholds": {
-      "type": "object",
-      "properties": {
-        "mean": { "type": ["number", "null"] },
-        "ema": { "type": ["number", "null"] },
-        "max": { "type": ["number", "null"] },
-        "min": { "type": ["number", "null"] }
-      }
-    },
-    "raw": {
-      "enum": ["full", "pruned", null],
-      "description": "the rule's own answer before cold start and streak reset"
-    },
-    "streak": {
-      "type": ["integer", "null"],
-      "description": "consecutive pruned decisions up to and including this one"
-    }
-  },
-  "required": ["window", "closed_window", "state", "reason", "delta", "thresholds"]
-}
-"#;
+/// The `jsonschema` of [`GATE_DECISION_SCHEMA`], version 1. Its states, reasons and
+/// threshold names are `adp-core`'s ([`State`], [`Reason::ALL`], [`Thresholds::NAMES`]),
+/// so the schema cannot disagree with the gate that writes the records.
+pub static GATE_DECISION_JSONSCHEMA: LazyLock<String> = LazyLock::new(|| {
+    let states = [State::Full.as_str(), State::Pruned.as_str()];
+    let reasons: Vec<&str> = Reason::ALL.iter().map(|r| r.as_str()).collect();
+    let number_or_null = serde_json::json!({ "type": ["number", "null"] });
+    let thresholds: serde_json::Map<String, serde_json::Value> = Thresholds::NAMES
+        .iter()
+        .map(|n| (n.to_string(), number_or_null.clone()))
+        .collect();
+    let schema = serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": format!("urn:adp:schema:adp.GateDecision:{FORMAT_VERSION}"),
+        "title": GATE_DECISION_SCHEMA,
+        "description": format!("A gate decision: the vision state of window `window`, made from the motion of window `closed_window` (adp log format {FORMAT_VERSION})."),
+        "version": FORMAT_VERSION,
+        "type": "object",
+        "properties": {
+            "window": { "type": "integer", "minimum": 1 },
+            "closed_window": {
+                "type": "integer",
+                "minimum": 0,
+                "description": "window - 1; 0 for the first window, which no motion decides"
+            },
+            "state": { "enum": states },
+            "reason": { "enum": reasons },
+            "delta": {
+                "type": ["number", "null"],
+                "description": "motion of the closed window; null when none or invalid"
+            },
+            "thresholds": {
+                "type": "object",
+                "description": "the thresholds delta was compared with, by name; null where the rule has none",
+                "properties": thresholds
+            },
+            "raw": {
+                "enum": [states[0], states[1], null],
+                "description": "the rule's own answer before cold start and streak reset"
+            },
+            "streak": {
+                "type": ["integer", "null"],
+                "description": "consecutive pruned decisions up to and including this one"
+            }
+        },
+        "required": ["window", "closed_window", "state", "reason", "delta", "thresholds"]
+    });
+    let mut text = serde_json::to_string_pretty(&schema).unwrap_or_default();
+    text.push('\n');
+    text
+});
 
 /// The version a schema record declares: its top-level `"version"`, else the number after
 /// the last `:` of its `"$id"`. `Ok(None)` when it declares none (read as version 1);
@@ -235,13 +236,30 @@ mod tests {
         for (name, text) in [
             (ACTION_CHUNK_SCHEMA, ACTION_CHUNK_JSONSCHEMA),
             (END_EFFECTOR_POSE_SCHEMA, END_EFFECTOR_POSE_JSONSCHEMA),
-            (GATE_DECISION_SCHEMA, GATE_DECISION_JSONSCHEMA),
+            (GATE_DECISION_SCHEMA, GATE_DECISION_JSONSCHEMA.as_str()),
         ] {
             let v: serde_json::Value = serde_json::from_str(text).unwrap();
             assert_eq!(v["title"], name);
             assert_eq!(declared_version(text.as_bytes()), Ok(Some(1)));
             assert!(check_version(name, text.as_bytes()).is_ok());
         }
+    }
+
+    #[test]
+    fn decision_schema_names_the_gates_vocabulary() {
+        let v: serde_json::Value = serde_json::from_str(&GATE_DECISION_JSONSCHEMA).unwrap();
+        let p = &v["properties"];
+        let reasons: Vec<String> = Reason::ALL.iter().map(|r| r.to_string()).collect();
+        assert_eq!(p["reason"]["enum"], serde_json::json!(reasons));
+        assert_eq!(p["state"]["enum"], serde_json::json!(["full", "pruned"]));
+        let names: Vec<&String> = p["thresholds"]["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .collect();
+        let mut want: Vec<&str> = Thresholds::NAMES.to_vec();
+        want.sort_unstable();
+        assert_eq!(names, want);
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! # adp-log
 //!
 //! The project's MCAP log format, its writer, and readers that turn MCAP bytes into typed
-//! events: action chunks, observed end-effector poses and gate decisions. This crate knows
-//! nothing of the gate; the gate (`adp-core`) knows nothing of MCAP.
+//! events: action chunks, observed end-effector poses and gate decisions. Of the gate it
+//! knows only the vocabulary of its decisions (`adp-core`'s `State`, `Reason` and
+//! `Thresholds`, which the decision record is made of); the gate knows nothing of MCAP.
 //!
 //! - **Format** ([`format`](mod@format), `docs/log-format.md`): JSON messages with `jsonschema`
 //!   schemas `adp.ActionChunk` (`/adp/actions`), `adp.EndEffectorPose` (`/adp/ee_pose`) and
@@ -70,7 +71,7 @@ pub use decode::Role;
 pub use error::{DecodeError, Error, Result};
 pub use event::{
     Action, ChunkConventions, ChunkEvent, DecisionEvent, Event, LogMetadata, LoggedDecision,
-    LoggedReason, LoggedState, LoggedThresholds, PoseEvent,
+    PoseEvent,
 };
 pub use format::FORMAT_VERSION;
 pub use reader::{

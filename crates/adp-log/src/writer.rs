@@ -146,13 +146,14 @@ struct PoseOut<'a> {
 /// footer; a writer dropped without it finishes the file on a best-effort basis.
 ///
 /// ```
-/// use adp_log::{EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState};
+/// use adp_core::{Reason, State};
+/// use adp_log::{EpisodeWriter, LogMetadata, LoggedDecision};
 /// let mut w = EpisodeWriter::new(std::io::Cursor::new(Vec::new()))?;
 /// w.write_metadata(&LogMetadata::new().with("preset", "official").with("omega", "8"))?;
 /// w.write_pose(0, [0.4, 0.0, 0.2], Some([0.0, 0.0, 0.0, 1.0]))?;
 /// let index = w.write_chunk(1_000, &[[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]; 8])?;
 /// assert_eq!(index, 1);
-/// w.write_decision(2_000, &LoggedDecision::new(1, LoggedState::Full, LoggedReason::ColdStart))?;
+/// w.write_decision(2_000, &LoggedDecision::new(1, State::Full, Reason::ColdStart))?;
 /// w.flush()?; // everything so far survives a crash
 /// let bytes = w.finish()?.into_inner();
 /// assert!(bytes.starts_with(b"\x89MCAP0\r\n"));
@@ -212,7 +213,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             )?,
             channel(
                 GATE_DECISION_SCHEMA,
-                GATE_DECISION_JSONSCHEMA,
+                &GATE_DECISION_JSONSCHEMA,
                 &options.decision_topic,
             )?,
         ];

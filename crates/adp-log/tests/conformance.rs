@@ -1,45 +1,66 @@
-//! The MCAP conformance files: each either produces events or one clear line saying why
-//! not, with no panic and no hang. The stored `.mcap` files may be Git LFS pointers, so
-//! each file is also rebuilt from its `.json` record list with the mcap writer (every
-//! variant's features but padding) and read back.
+//! The MCAP conformance files (third-party, beside the repository; skipped without them):
+//! the stored upstream `.mcap` files read completely, with every message, and say in one
+//! line why they hold no events; every variant, the `pad` ones that have no stored file
+//! too, is also rebuilt from its `.json` record list with the mcap writer (every feature
+//! but padding) and read back.
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
 use std::io::Cursor;
-use std::path::PathBuf;
+use std::path::Path;
 
 use adp_log::{ChannelUse, CopyOptions, ReadOptions, copy_with_decisions, inspect};
 use adp_testkit::{conformance_files, rebuild};
 use serde_json::Value;
 
-fn files(ext: &str) -> Vec<PathBuf> {
-    conformance_files(ext)
+fn spec_of(mcap: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(mcap.with_extension("json")).unwrap()).unwrap()
+}
+
+fn count(spec: &Value, record_type: &str) -> u64 {
+    spec["records"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["type"] == record_type)
+        .count() as u64
 }
 
 #[test]
-fn every_stored_file_reads_or_says_why_in_one_line() {
-    let files = files("mcap");
+fn every_stored_file_reads_completely_and_says_why_in_one_line() {
+    let Some(files) = conformance_files("mcap") else {
+        return;
+    };
+    assert!(files.len() >= 208, "{} stored files", files.len());
     for f in &files {
+        let name = f.file_name().unwrap().to_string_lossy();
+        assert!(!name.contains("-pad"), "{name}");
+        let spec = spec_of(f);
         let report = inspect(f, &ReadOptions::default()).unwrap();
-        assert!(report.ending.is_some(), "{}", f.display());
-        if report.events.total() == 0 {
-            let why = report.no_events_reason().unwrap();
-            assert!(
-                !why.is_empty() && !why.contains('\n'),
-                "{}: {why:?}",
-                f.display()
-            );
+        let ending = report.ending.as_ref().unwrap();
+        assert!(ending.is_complete(), "{name}: {ending:?}");
+        assert!(report.damaged.is_empty(), "{name}: {:?}", report.damaged);
+        assert_eq!(report.events.total(), 0, "{name}");
+        let messages: u64 = report.channels.iter().map(|c| c.messages).sum();
+        assert_eq!(messages, count(&spec, "Message"), "{name}");
+        let why = report.no_events_reason().unwrap();
+        assert!(!why.is_empty() && !why.contains('\n'), "{name}: {why:?}");
+        if count(&spec, "Channel") > 0 {
+            assert!(why.contains("example"), "{name}: {why}");
+        }
+        if count(&spec, "Metadata") > 0 {
+            assert_eq!(report.other_metadata, ["myMetadata"], "{name}");
         }
     }
-    if !files.is_empty() {
-        eprintln!("{} stored conformance files read", files.len());
-    }
+    eprintln!("{} stored conformance files read", files.len());
 }
 
 #[test]
 fn every_rebuilt_file_reads_completely_and_says_why_it_has_no_events() {
-    let specs = files("json");
+    let Some(specs) = conformance_files("json") else {
+        return;
+    };
     for path in &specs {
         let spec: Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
         let records = spec["records"].as_array().unwrap();
@@ -90,7 +111,6 @@ fn every_rebuilt_file_reads_completely_and_says_why_it_has_no_events() {
         assert_eq!(times.len() as u64, count("Message"));
         assert!(times.windows(2).all(|w| w[0] <= w[1]), "{name}: {times:?}");
     }
-    if !specs.is_empty() {
-        eprintln!("{} conformance files rebuilt and read", specs.len());
-    }
+    assert!(specs.len() >= 416, "{} variants", specs.len());
+    eprintln!("{} conformance files rebuilt and read", specs.len());
 }

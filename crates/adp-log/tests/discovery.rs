@@ -5,10 +5,11 @@ mod common;
 
 use std::io::Cursor;
 
+use adp_core::{Reason, State};
+
 use adp_log::{
     ChannelUse, CopyOptions, DecisionEvent, EndReason, Ending, Error, Event, EventReader,
-    LoggedDecision, LoggedReason, LoggedState, ReadOptions, Role, WriterOptions,
-    copy_with_decisions, inspect, read_events,
+    LoggedDecision, ReadOptions, Role, WriterOptions, copy_with_decisions, inspect, read_events,
 };
 use common::{build_mcap, channel, message, read};
 
@@ -249,7 +250,7 @@ fn copy_adds_decisions_in_log_time_order() {
         .rev()
         .map(|(i, &t)| DecisionEvent {
             log_time: t,
-            decision: LoggedDecision::new(i as u64 + 1, LoggedState::Pruned, LoggedReason::Above),
+            decision: LoggedDecision::new(i as u64 + 1, State::Pruned, Reason::Above),
         })
         .collect();
     let (out, copy) = copy_with_decisions(
@@ -287,11 +288,7 @@ fn copy_adds_decisions_in_log_time_order() {
         })
         .collect();
     assert_eq!(added.len(), 10);
-    assert!(
-        added
-            .iter()
-            .all(|d| d.decision.state == LoggedState::Pruned)
-    );
+    assert!(added.iter().all(|d| d.decision.state == State::Pruned));
     // Each added decision comes right after the input's messages of its log time.
     let stream: Vec<(String, u64)> = mcap::MessageStream::new(&out)
         .unwrap()
@@ -358,7 +355,7 @@ fn replayed_decisions_are_not_audited_unless_named() {
         message(w, replayed, 10, decision(2, "full").as_bytes());
         message(w, logged, 11, decision(2, "pruned").as_bytes());
     });
-    let states = |options: &ReadOptions| -> Vec<LoggedState> {
+    let states = |options: &ReadOptions| -> Vec<State> {
         EventReader::new(bytes.as_slice(), options)
             .unwrap()
             .filter_map(|e| match e {
@@ -367,12 +364,12 @@ fn replayed_decisions_are_not_audited_unless_named() {
             })
             .collect()
     };
-    assert_eq!(states(&ReadOptions::default()), vec![LoggedState::Pruned]);
+    assert_eq!(states(&ReadOptions::default()), vec![State::Pruned]);
     let named = ReadOptions {
         decision_topic: Some("/adp/replay/decision".into()),
         ..ReadOptions::default()
     };
-    assert_eq!(states(&named), vec![LoggedState::Full]);
+    assert_eq!(states(&named), vec![State::Full]);
     // Alone, the replay's channel is reported as not used, with the reason.
     let only = build_mcap(None, None, |w| {
         let replayed = channel(

@@ -5,9 +5,11 @@ mod common;
 
 use std::io::Cursor;
 
+use adp_core::{Reason, State, Thresholds};
+
 use adp_log::{
-    ChannelUse, ChunkCompression, EpisodeWriter, Event, LogMetadata, LoggedDecision, LoggedReason,
-    LoggedState, LoggedThresholds, ReadOptions, Role, WriterOptions,
+    ChannelUse, ChunkCompression, EpisodeWriter, Event, LogMetadata, LoggedDecision, ReadOptions,
+    Role, WriterOptions,
 };
 use common::{build_mcap, channel, message, read};
 use proptest::prelude::*;
@@ -86,16 +88,16 @@ fn values_survive_bit_for_bit_and_nan_reads_as_nan() {
     let d = LoggedDecision {
         window: 3,
         closed_window: 2,
-        state: LoggedState::Pruned,
-        reason: LoggedReason::MiddlePrune,
+        state: State::Pruned,
+        reason: Reason::MiddlePrune,
         delta: Some(0.012345678901234567),
-        thresholds: LoggedThresholds {
+        thresholds: Thresholds {
             mean: None,
             ema: None,
             max: Some(0.02),
             min: Some(0.001),
         },
-        raw: Some(LoggedState::Pruned),
+        raw: Some(State::Pruned),
         streak: Some(2),
     };
     w.write_decision(8, &d).unwrap();
@@ -165,11 +167,8 @@ fn writer_rejects_bad_shapes_and_works_after_errors() {
     assert!(w.write_chunk_flat(1, &[0.0; 8]).is_err());
     assert!(w.write_chunk_numbered(1, 0, &[[0.0; 7]]).is_err());
     assert!(
-        w.write_decision(
-            1,
-            &LoggedDecision::new(0, LoggedState::Full, LoggedReason::ColdStart)
-        )
-        .is_err()
+        w.write_decision(1, &LoggedDecision::new(0, State::Full, Reason::ColdStart))
+            .is_err()
     );
     assert_eq!(w.write_chunk_flat(2, &[0.5; 14]).unwrap(), 1);
     w.write_chunk_numbered(3, 10, &[[0.0; 7]]).unwrap();
@@ -395,4 +394,89 @@ fn schema_texts_are_what_the_writer_stores() {
     assert!(names.contains(&("/adp/actions".into(), "adp.ActionChunk".into())));
     assert!(names.contains(&("/adp/ee_pose".into(), "adp.EndEffectorPose".into())));
     assert!(names.contains(&("/adp/decision".into(), "adp.GateDecision".into())));
+}
+
+#[test]
+fn an_unknown_reason_or_state_is_an_error_never_a_fallback() {
+    let d = |state: &str, reason: &str| {
+        format!(
+            r#"{{"window": 3, "state": "{state}", "reason": "{reason}", "delta": 0.1, "thresholds": {{"max": 0.2}}}}"#
+        )
+    };
+    let bytes = build_mcap(None, None, |w| {
+        let c = channel(
+            w,
+            "/adp/decision",
+            "adp.GateDecision",
+            "jsonschema",
+            "",
+            "json",
+        );
+        message(w, c, 1, d("pruned", "above").as_bytes());
+        message(w, c, 2, d("pruned", "between").as_bytes());
+        message(w, c, 3, d("half", "above").as_bytes());
+        message(w, c, 4, d("full", "Baseline").as_bytes());
+    });
+    let (events, report) = read(&bytes, &ReadOptions::default());
+    // Only the first decision is read; each of the others is a counted decode error.
+    assert_eq!(events.len(), 1);
+    let Event::Decision(first) = &events[0] else {
+        panic!("{events:?}")
+    };
+    assert_eq!(
+        (first.decision.state, first.decision.reason),
+        (State::Pruned, Reason::Above)
+    );
+    assert_eq!(first.decision.thresholds.max, Some(0.2));
+    assert_eq!(first.decision.closed_window, 2);
+    assert_eq!(report.channels[0].errors, 3);
+    let why = report.channels[0].first_error.as_deref().unwrap();
+    assert!(why.contains("between"), "{why}");
+}
+
+#[test]
+fn decisions_convert_to_the_log_record_and_back() {
+    use adp_core::{Decision, Gate, GateConfig};
+
+    let mut gate = Gate::new(GateConfig::preset("official").unwrap()).unwrap();
+    let deltas = [
+        0.01,
+        0.02,
+        f64::NAN,
+        0.03,
+        0.005,
+        0.04,
+        0.04,
+        0.04,
+        0.04,
+        0.001,
+    ];
+    for d in deltas {
+        let decision = gate.decide(Some(d));
+        let logged = LoggedDecision::from(&decision);
+        assert_eq!(logged.closed_window, decision.window - 1);
+        assert_eq!(logged.streak, Some(decision.streak));
+        assert_eq!(Decision::try_from(&logged).unwrap(), decision);
+        // Through the format's JSON too.
+        let text = serde_json::to_string(&logged).unwrap();
+        let back: LoggedDecision = serde_json::from_str(&text).unwrap();
+        assert_eq!(Decision::try_from(back).unwrap(), decision);
+    }
+    // A record the gate could not have made is an error, not a guess.
+    let mut no_streak = LoggedDecision::new(4, State::Full, Reason::Below);
+    assert!(
+        Decision::try_from(&no_streak)
+            .unwrap_err()
+            .to_string()
+            .contains("streak")
+    );
+    no_streak.streak = Some(0);
+    assert!(Decision::try_from(&no_streak).is_ok());
+    no_streak.closed_window = 7;
+    assert!(
+        Decision::try_from(&no_streak)
+            .unwrap_err()
+            .to_string()
+            .contains("closed_window")
+    );
 }

@@ -3,9 +3,10 @@
 
 mod common;
 
+use adp_core::{Reason, State};
 use adp_log::{
-    ChunkEvent, DecisionEvent, Event, LoggedDecision, LoggedReason, LoggedState, PoseEvent,
-    ReadOptions, Window, WindowCollector, Windowing, windows,
+    ChunkEvent, DecisionEvent, Event, LoggedDecision, PoseEvent, ReadOptions, Window,
+    WindowCollector, Windowing, windows,
 };
 
 fn pose(t: u64, x: f64) -> Event {
@@ -28,7 +29,7 @@ fn chunk(t: u64, omega: usize) -> Event {
 fn decision(t: u64) -> Event {
     Event::Decision(DecisionEvent {
         log_time: t,
-        decision: LoggedDecision::new(1, LoggedState::Full, LoggedReason::ColdStart),
+        decision: LoggedDecision::new(1, State::Full, Reason::ColdStart),
     })
 }
 

@@ -234,43 +234,44 @@ impl PyGate {
 
     /// The kept decisions as a NumPy structured array, one row per decision, fields
     /// `window`, `closed_window` (int64), `state` (str), `pruned` (bool), `reason` (str),
-    /// `delta`, `mean`, `ema`, `max`, `min` (float64, NaN where absent), `raw` (str,
+    /// `delta`, then one per threshold name (`mean`, `ema`, `max`, `min`; float64, NaN
+    /// where absent), `raw` (str,
     /// `""` where absent), `streak` (int64).
     fn history_array<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let decisions: Vec<Decision> = self.lock().gate.history().copied().collect();
         let rows = PyList::empty(py);
         let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
         for d in &decisions {
-            let row = (
-                d.window,
-                d.closed_window(),
-                d.state.as_str(),
-                d.state.is_pruned(),
-                d.reason.as_str(),
-                nan(d.delta),
-                nan(d.thresholds.mean),
-                nan(d.thresholds.ema),
-                nan(d.thresholds.max),
-                nan(d.thresholds.min),
-                d.raw.map_or("", State::as_str),
-                d.streak,
+            let mut row: Vec<Bound<'py, PyAny>> = vec![
+                d.window.into_pyobject(py)?.into_any(),
+                d.closed_window().into_pyobject(py)?.into_any(),
+                d.state.as_str().into_pyobject(py)?.into_any(),
+                d.state.is_pruned().into_pyobject(py)?.to_owned().into_any(),
+                d.reason.as_str().into_pyobject(py)?.into_any(),
+                nan(d.delta).into_pyobject(py)?.into_any(),
+            ];
+            for (_, v) in d.thresholds.pairs() {
+                row.push(nan(v).into_pyobject(py)?.into_any());
+            }
+            row.push(
+                d.raw
+                    .map_or("", State::as_str)
+                    .into_pyobject(py)?
+                    .into_any(),
             );
-            rows.append(row.into_pyobject(py)?)?;
+            row.push(d.streak.into_pyobject(py)?.into_any());
+            rows.append(PyTuple::new(py, row)?)?;
         }
-        let dtype = vec![
+        let mut dtype = vec![
             ("window", "<i8"),
             ("closed_window", "<i8"),
             ("state", "<U6"),
             ("pruned", "?"),
             ("reason", "<U20"),
             ("delta", "<f8"),
-            ("mean", "<f8"),
-            ("ema", "<f8"),
-            ("max", "<f8"),
-            ("min", "<f8"),
-            ("raw", "<U6"),
-            ("streak", "<i8"),
         ];
+        dtype.extend(Thresholds::NAMES.map(|name| (name, "<f8")));
+        dtype.extend([("raw", "<U6"), ("streak", "<i8")]);
         let kwargs = PyDict::new(py);
         kwargs.set_item("dtype", dtype)?;
         py.import("numpy")?
@@ -460,12 +461,18 @@ fn parse_state(name: &str, s: &str) -> PyResult<State> {
         .map_err(|_| errors::value(name, format!("expected 'full' or 'pruned', got {s:?}")))
 }
 
+fn unknown_threshold(name: &str) -> String {
+    format!(
+        "unknown threshold {name:?} ({})",
+        Thresholds::NAMES.join(", ")
+    )
+}
+
 fn thresholds_dict<'py>(py: Python<'py>, t: &Thresholds) -> PyResult<Bound<'py, PyDict>> {
     let dict = PyDict::new(py);
-    dict.set_item("mean", t.mean)?;
-    dict.set_item("ema", t.ema)?;
-    dict.set_item("max", t.max)?;
-    dict.set_item("min", t.min)?;
+    for (name, value) in t.pairs() {
+        dict.set_item(name, value)?;
+    }
     Ok(dict)
 }
 
@@ -497,18 +504,8 @@ impl PyDecision {
             for (k, v) in d.iter() {
                 let k: String = k.extract()?;
                 let v: Option<f64> = v.extract()?;
-                match k.as_str() {
-                    "mean" => t.mean = v,
-                    "ema" => t.ema = v,
-                    "max" => t.max = v,
-                    "min" => t.min = v,
-                    other => {
-                        return Err(errors::value(
-                            "thresholds",
-                            format!("unknown threshold {other:?} (mean, ema, max, min)"),
-                        ));
-                    }
-                }
+                t.set(&k, v)
+                    .map_err(|_| errors::value("thresholds", unknown_threshold(&k)))?;
             }
         }
         Ok(PyDecision(Decision {
@@ -642,13 +639,7 @@ impl PyDecision {
                 None => "delta=None".into(),
             },
         ];
-        let t = &d.thresholds;
-        for (name, v) in [
-            ("mean", t.mean),
-            ("ema", t.ema),
-            ("max", t.max),
-            ("min", t.min),
-        ] {
+        for (name, v) in d.thresholds.pairs() {
             if let Some(v) = v {
                 parts.push(format!("{name}={}", py_float(v)));
             }

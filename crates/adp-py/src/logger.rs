@@ -7,11 +7,7 @@ use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use adp_core::{Decision, Reason, State};
-use adp_log::{
-    ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState,
-    LoggedThresholds, WriterOptions,
-};
+use adp_log::{ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyType};
 
@@ -51,46 +47,6 @@ fn now_ns() -> u64 {
         .duration_since(UNIX_EPOCH)
         .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
         .unwrap_or(0)
-}
-
-fn logged_state(s: State) -> LoggedState {
-    match s {
-        State::Full => LoggedState::Full,
-        State::Pruned => LoggedState::Pruned,
-    }
-}
-
-fn logged_reason(r: Reason) -> LoggedReason {
-    match r {
-        Reason::ColdStart => LoggedReason::ColdStart,
-        Reason::InsufficientHistory => LoggedReason::InsufficientHistory,
-        Reason::Above => LoggedReason::Above,
-        Reason::Below => LoggedReason::Below,
-        Reason::MiddleHold => LoggedReason::MiddleHold,
-        Reason::MiddlePrune => LoggedReason::MiddlePrune,
-        Reason::StreakReset => LoggedReason::StreakReset,
-        Reason::InvalidInput => LoggedReason::InvalidInput,
-        Reason::Baseline => LoggedReason::Baseline,
-    }
-}
-
-/// The log format's record of a core decision.
-pub fn logged_decision(d: &Decision) -> LoggedDecision {
-    LoggedDecision {
-        window: d.window,
-        closed_window: d.closed_window(),
-        state: logged_state(d.state),
-        reason: logged_reason(d.reason),
-        delta: d.delta,
-        thresholds: LoggedThresholds {
-            mean: d.thresholds.mean,
-            ema: d.thresholds.ema,
-            max: d.thresholds.max,
-            min: d.thresholds.min,
-        },
-        raw: d.raw.map(logged_state),
-        streak: Some(d.streak),
-    }
 }
 
 impl PyEpisodeLogger {
@@ -263,7 +219,7 @@ impl PyEpisodeLogger {
     /// Logs a gate decision (what `Gate.step` or `Gate.close_window` returned).
     #[pyo3(signature = (decision, *, time_ns = None))]
     fn decision(&self, decision: &Bound<'_, PyDecision>, time_ns: Option<u64>) -> PyResult<()> {
-        let record = logged_decision(&decision.get().0);
+        let record = LoggedDecision::from(&decision.get().0);
         self.with_open(time_ns, |open, t| {
             log(open.writer.write_decision(t, &record))
         })

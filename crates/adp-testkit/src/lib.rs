@@ -1,8 +1,9 @@
 //! Test support shared by the workspace's test suites and examples: the bundled synthetic
 //! pick-and-place episode ([`synthetic`]), a CDR encoder ([`cdr`]), ROS 2 message
-//! definitions ([`ros2`]), the MCAP conformance files that
-//! live beside the repository (`../shared/testdata/mcap-conformance`), their rebuilding
-//! from the record lists that come with them, and a counting allocator ([`alloc`]).
+//! definitions ([`ros2`]), the MCAP conformance files that live beside the repository
+//! (`../shared/testdata/mcap-conformance`, third-party data a fresh clone does not have:
+//! tests that need it skip with a one-line message, [`shared_data`]), their rebuilding from
+//! the record lists that come with them, and a counting allocator ([`alloc`]).
 #![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)] // test support
 
 use std::collections::BTreeMap;
@@ -16,13 +17,31 @@ pub mod cdr;
 pub mod ros2;
 pub mod synthetic;
 
-/// The conformance directory, beside the repository.
-pub fn conformance_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/testdata/mcap-conformance")
+/// Third-party test data under `../shared` (beside the repository's root), or `None`
+/// after a one-line message on stderr naming what is missing: the caller then returns,
+/// which skips the test.
+pub fn shared_data(relative: &str) -> Option<PathBuf> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared")
+        .join(relative);
+    if path.exists() {
+        Some(path)
+    } else {
+        eprintln!(
+            "skipped: third-party test data missing: ../shared/{relative} (beside the repository)"
+        );
+        None
+    }
 }
 
-/// Every conformance file with extension `ext` (`"mcap"` or `"json"`), sorted.
-pub fn conformance_files(ext: &str) -> Vec<PathBuf> {
+/// The conformance directory, beside the repository; `None` (said on stderr) when absent.
+pub fn conformance_dir() -> Option<PathBuf> {
+    shared_data("testdata/mcap-conformance")
+}
+
+/// Every conformance file with extension `ext` (`"mcap"` or `"json"`), sorted; `None`
+/// (said on stderr) when the conformance files are absent.
+pub fn conformance_files(ext: &str) -> Option<Vec<PathBuf>> {
     fn walk(dir: &Path, ext: &str, out: &mut Vec<PathBuf>) {
         let Ok(entries) = std::fs::read_dir(dir) else {
             return;
@@ -36,10 +55,11 @@ pub fn conformance_files(ext: &str) -> Vec<PathBuf> {
             }
         }
     }
+    let dir = conformance_dir()?;
     let mut out = Vec::new();
-    walk(&conformance_dir(), ext, &mut out);
+    walk(&dir, ext, &mut out);
     out.sort();
-    out
+    Some(out)
 }
 
 fn field<'a>(record: &'a Value, name: &str) -> &'a Value {
@@ -77,8 +97,8 @@ fn map(v: &Value) -> BTreeMap<String, String> {
 }
 
 /// Rebuilds a conformance file from its `.json` record list with `mcap::Writer`, with the
-/// features its variant lists (all but `pad`, padding the writer does not make). The
-/// stored `.mcap` files may be Git LFS pointers; the rebuilt bytes are real MCAP.
+/// features its variant lists (all but `pad`, padding the writer does not make): a file
+/// for every variant, the 208 `pad` ones too, which have no stored `.mcap`.
 pub fn rebuild(spec: &Value) -> Vec<u8> {
     let mut opts = mcap::WriteOptions::new()
         .compression(None)

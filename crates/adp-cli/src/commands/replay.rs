@@ -7,7 +7,7 @@ use std::io::{BufWriter, IsTerminal, Write};
 use std::path::Path;
 
 use adp_core::Config;
-use adp_log::{CopyOptions, DecisionEvent, Event, LoggedDecision, LoggedReason, LoggedState};
+use adp_log::{CopyOptions, DecisionEvent, Event, LoggedDecision};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -73,38 +73,11 @@ struct Collect {
     decisions: Vec<DecisionEvent>,
 }
 
-/// A gate decision as the log format's record (the field names are the same).
-pub fn logged_decision(record: &Record) -> LoggedDecision {
-    let d = &record.decision;
-    let state = |s: adp_core::State| match s {
-        adp_core::State::Full => LoggedState::Full,
-        adp_core::State::Pruned => LoggedState::Pruned,
-    };
-    let mut out = LoggedDecision::new(
-        d.window,
-        state(d.state),
-        d.reason
-            .as_str()
-            .parse::<LoggedReason>()
-            .unwrap_or(LoggedReason::Baseline),
-    );
-    out.delta = d.delta;
-    out.thresholds = adp_log::LoggedThresholds {
-        mean: d.thresholds.mean,
-        ema: d.thresholds.ema,
-        max: d.thresholds.max,
-        min: d.thresholds.min,
-    };
-    out.raw = d.raw.map(state);
-    out.streak = Some(d.streak);
-    out
-}
-
 impl Observer for Collect {
     fn record(&mut self, record: &Record) -> Result<()> {
         self.decisions.push(DecisionEvent {
             log_time: record.log_time,
-            decision: logged_decision(record),
+            decision: LoggedDecision::from(&record.decision),
         });
         Ok(())
     }

@@ -1,16 +1,29 @@
-//! CSV: the JSON Lines fields as columns, thresholds flattened, empty cells for absent
-//! values; numbers in their shortest exact form.
+//! CSV: the JSON Lines fields as columns, thresholds flattened (a column per name of
+//! [`Thresholds::NAMES`], whatever the rule, so files of different rules share columns),
+//! empty cells for absent values; numbers in their shortest exact form.
 
 use std::io::Write;
 
+use adp_core::Thresholds;
 use anyhow::Result;
 
 use crate::engine::Record;
 use crate::replay::Observer;
 
-/// The header row (without a `file` column).
-pub const HEADER: &str =
-    "window,closed_window,log_time,state,reason,delta,mean,ema,max,min,raw,streak";
+/// The header row's columns (without a `file` column).
+pub fn columns() -> Vec<&'static str> {
+    let mut c = vec![
+        "window",
+        "closed_window",
+        "log_time",
+        "state",
+        "reason",
+        "delta",
+    ];
+    c.extend(Thresholds::NAMES);
+    c.extend(["raw", "streak"]);
+    c
+}
 
 /// A file name as a CSV field (quoted when it needs to be).
 pub fn field(text: &str) -> String {
@@ -32,7 +45,6 @@ fn put(out: &mut impl Write, v: Option<f64>) -> std::io::Result<()> {
 /// straight to `out`, allocating nothing.
 pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> Result<()> {
     let d = &record.decision;
-    let t = &d.thresholds;
     if let Some(f) = file {
         write!(out, "{},", field(f))?;
     }
@@ -45,7 +57,8 @@ pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> R
         d.state,
         d.reason
     )?;
-    for v in [d.delta, t.mean, t.ema, t.max, t.min] {
+    put(out, d.delta)?;
+    for (_, v) in d.thresholds.pairs() {
         put(out, v)?;
     }
     writeln!(
@@ -79,10 +92,11 @@ impl<W: Write> Csv<W> {
 
 /// The header row, with a file column when `with_file`.
 pub fn header(with_file: bool) -> String {
+    let columns = columns().join(",");
     if with_file {
-        format!("file,{HEADER}")
+        format!("file,{columns}")
     } else {
-        HEADER.to_string()
+        columns
     }
 }
 
@@ -121,6 +135,9 @@ mod tests {
             String::from_utf8(out).unwrap(),
             "\"a,b.mcap\",2,1,7,full,invalid_input,,,,,,,0\n"
         );
-        assert_eq!(HEADER.split(',').count(), 12);
+        assert_eq!(
+            header(false),
+            "window,closed_window,log_time,state,reason,delta,mean,ema,max,min,raw,streak"
+        );
     }
 }

@@ -234,7 +234,7 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                     s,
                     "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {}",
                     r.label,
-                    crate::engine::source_name(rep.mode),
+                    <&str>::from(rep.mode),
                     t.windows_run,
                     t.pruned_run,
                     opt(t.pruned_share(), 3),

@@ -2,9 +2,9 @@
 //!
 //! Two panels over the same axis of windows:
 //!
-//! - **motion δ** of each window (mm), with the thresholds it was compared with (the
-//!   upper one, `max` of the previous deltas, or the EMA or mean; the lower one, `min`),
-//!   over bands that show the state each window ran with (pruned or full); marks above a
+//! - **motion δ** of each window (mm), with each threshold the rule compared it with (the
+//!   rule names them, `adp_core::rule::Rule::thresholds`: `max` and `min` of the previous
+//!   deltas, the EMA, the mean, …; one line style each, in the rule's order), over bands that show the state each window ran with (pruned or full); marks above a
 //!   band say why a window was forced full (cold start, streak reset), and a cross marks a
 //!   window whose input was invalid (no δ);
 //! - **end-effector speed**: from the observed poses (m/s, by log time) when the log has
@@ -15,12 +15,11 @@
 
 use std::fmt::Write as _;
 
-use adp_core::config::RuleKind;
-use adp_core::{Reason, State};
+use adp_core::{Reason, State, Thresholds};
 use adp_log::Event;
 use anyhow::Result;
 
-use crate::engine::{Record, source_name};
+use crate::engine::Record;
 use crate::replay::{Observer, Start};
 
 /// One closed window: its δ and what it was compared with, and the decision it led to.
@@ -30,10 +29,8 @@ pub struct WindowMark {
     pub window: u64,
     /// Its δ (m); `None` for invalid input.
     pub delta: Option<f64>,
-    /// The upper threshold (m).
-    pub upper: Option<f64>,
-    /// The lower threshold (m).
-    pub lower: Option<f64>,
+    /// The thresholds δ was compared with (m).
+    pub thresholds: Thresholds,
     /// The state decided for the next window.
     pub next: State,
     /// Why.
@@ -47,10 +44,8 @@ pub struct PlotData {
     pub title: String,
     /// The line under it.
     pub subtitle: String,
-    /// Name of the upper threshold (`max`, `ema`, `mean`), if the rule has one.
-    pub upper_name: Option<&'static str>,
-    /// Whether the rule has a lower threshold distinct from the upper one.
-    pub has_lower: bool,
+    /// The names of the rule's thresholds, in its order (one line each).
+    pub thresholds: &'static [&'static str],
     /// State of window 1.
     pub initial: State,
     /// Closed windows, in order.
@@ -102,14 +97,8 @@ impl Observer for PlotData {
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_else(|| start.label.to_string());
         self.title = format!("ADP gate decisions: {name}");
-        self.subtitle = format!("{}, {} mode", start.gate_label, source_name(start.mode));
-        self.upper_name = match start.gate.rule {
-            RuleKind::Extrema => Some("max"),
-            RuleKind::Ema => Some("ema"),
-            RuleKind::Mean => Some("mean"),
-            _ => None,
-        };
-        self.has_lower = start.gate.rule == RuleKind::Extrema;
+        self.subtitle = format!("{}, {} mode", start.gate_label, start.mode);
+        self.thresholds = start.gate.rule().thresholds();
         self.initial = start.initial;
         self.mode = Some(start.mode);
         self.poses_only = start.poses_only;
@@ -164,18 +153,10 @@ impl Observer for PlotData {
 
     fn record(&mut self, record: &Record) -> Result<()> {
         let d = &record.decision;
-        let t = d.thresholds;
-        let upper = match self.upper_name {
-            Some("max") => t.max,
-            Some("ema") => t.ema,
-            Some("mean") => t.mean,
-            _ => None,
-        };
         self.windows.push(WindowMark {
             window: d.closed_window(),
             delta: d.delta,
-            upper,
-            lower: if self.has_lower { t.min } else { None },
+            thresholds: d.thresholds,
             next: d.state,
             reason: d.reason,
         });
@@ -241,14 +222,24 @@ mod colour {
     pub const PRUNED: &str = "#f3d9b1";
     pub const FULL: &str = "#e4ecf4";
     pub const DELTA: &str = "#1b3a5c";
-    pub const UPPER: &str = "#c0392b";
-    pub const LOWER: &str = "#2a7f62";
+    /// A rule's thresholds, in its order: colour and dash pattern.
+    pub const THRESHOLDS: [(&str, &str); 4] = [
+        ("#c0392b", "5 3"),
+        ("#2a7f62", "2 2"),
+        ("#b7950b", "8 3 2 3"),
+        ("#7d3c98", "1 3"),
+    ];
     pub const RESET: &str = "#8e44ad";
     pub const COLD: &str = "#5d6d7e";
     pub const INVALID: &str = "#d35400";
     pub const SPEED: &str = "#34495e";
     pub const GRID: &str = "#d5d8dc";
     pub const TEXT: &str = "#1c2833";
+}
+
+/// The line style of a rule's `i`-th threshold.
+fn threshold_style(i: usize) -> (&'static str, &'static str) {
+    colour::THRESHOLDS[i % colour::THRESHOLDS.len()]
 }
 
 struct Panel {
@@ -317,7 +308,10 @@ pub fn render(data: &PlotData) -> String {
     let y1_peak = data
         .windows
         .iter()
-        .flat_map(|w| [w.delta, w.upper, w.lower])
+        .flat_map(|w| {
+            let named = data.thresholds.iter().map(|n| w.thresholds.get(n));
+            std::iter::once(w.delta).chain(named)
+        })
         .flatten()
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max)
@@ -415,28 +409,14 @@ pub fn render(data: &PlotData) -> String {
         ),
         "δ of the window",
     );
-    if let Some(u) = data.upper_name {
-        let text = match u {
-            "max" => "max of previous δ".to_string(),
-            other => format!("{other} of δ"),
-        };
+    for (i, name) in data.thresholds.iter().enumerate() {
+        let (colour, dash) = threshold_style(i);
         legend(
             &mut s,
             format!(
-                "<line x1=\"0\" y1=\"0\" x2=\"16\" y2=\"0\" stroke=\"{}\" stroke-width=\"1.6\" stroke-dasharray=\"5 3\"/>",
-                colour::UPPER
+                "<line x1=\"0\" y1=\"0\" x2=\"16\" y2=\"0\" stroke=\"{colour}\" stroke-width=\"1.6\" stroke-dasharray=\"{dash}\"/>"
             ),
-            &text,
-        );
-    }
-    if data.has_lower {
-        legend(
-            &mut s,
-            format!(
-                "<line x1=\"0\" y1=\"0\" x2=\"16\" y2=\"0\" stroke=\"{}\" stroke-width=\"1.6\" stroke-dasharray=\"2 2\"/>",
-                colour::LOWER
-            ),
-            "min of previous δ",
+            Thresholds::meaning(name).unwrap_or(name),
         );
     }
     let has = |r: Reason| data.windows.iter().any(|w| w.reason == r);
@@ -567,23 +547,17 @@ pub fn render(data: &PlotData) -> String {
     );
 
     // Thresholds.
-    for run in steps(&top, data, |w| w.upper.map(|v| v * mm)) {
-        s.push_str(&polyline(
-            &run,
-            &format!(
-                "stroke=\"{}\" stroke-width=\"1.6\" stroke-dasharray=\"5 3\"",
-                colour::UPPER
-            ),
-        ));
-    }
-    for run in steps(&top, data, |w| w.lower.map(|v| v * mm)) {
-        s.push_str(&polyline(
-            &run,
-            &format!(
-                "stroke=\"{}\" stroke-width=\"1.6\" stroke-dasharray=\"2 2\"",
-                colour::LOWER
-            ),
-        ));
+    for (i, name) in data.thresholds.iter().enumerate() {
+        let (colour, dash) = threshold_style(i);
+        for run in steps(&top, data, |w| w.thresholds.get(name).map(|v| v * mm)) {
+            s.push_str(&polyline(
+                &run,
+                &format!(
+                    "data-threshold=\"{}\" stroke=\"{colour}\" stroke-width=\"1.6\" stroke-dasharray=\"{dash}\"",
+                    esc(name)
+                ),
+            ));
+        }
     }
 
     // δ: a line through the window centres, broken at invalid windows.
@@ -747,8 +721,7 @@ mod tests {
         let mut data = PlotData {
             title: "t <&>".into(),
             subtitle: "s".into(),
-            upper_name: Some("max"),
-            has_lower: true,
+            thresholds: &["max", "min"],
             chunks: 4,
             ..PlotData::default()
         };
@@ -765,8 +738,11 @@ mod tests {
             data.windows.push(WindowMark {
                 window: i as u64 + 1,
                 delta: d,
-                upper: Some(0.015),
-                lower: Some(0.005),
+                thresholds: Thresholds {
+                    max: Some(0.015),
+                    min: Some(0.005),
+                    ..Thresholds::default()
+                },
                 next,
                 reason,
             });

@@ -10,7 +10,7 @@ use anyhow::Result;
 use adp_core::config::Source;
 
 use crate::engine::Record;
-use crate::render::{describe_gate, describe_kinematics, opt, threshold, threshold_columns};
+use crate::render::opt;
 use crate::replay::{Observer, Start};
 
 /// Decimals of δ and thresholds (metres: micrometre resolution).
@@ -20,18 +20,12 @@ pub const DIGITS: usize = 6;
 pub fn header(start: &Start<'_>) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "replay  {}", start.label);
-    let _ = writeln!(
-        s,
-        "gate    {}: {}",
-        start.gate_label,
-        describe_gate(start.gate)
-    );
+    let _ = writeln!(s, "gate    {}: {}", start.gate_label, start.gate);
     let topic = |t: &Option<String>| t.clone().unwrap_or_else(|| "(none)".into());
     let mode = match (start.mode, start.poses_only) {
-        (Source::Commanded, _) => format!(
-            "commanded: δ from the chunks ({})",
-            describe_kinematics(start.gate)
-        ),
+        (Source::Commanded, _) => {
+            format!("commanded: δ from the chunks ({})", start.gate.kinematics())
+        }
         (Source::Observed, Some(omega)) => {
             format!("observed: δ from the poses, windows of ω = {omega} steps")
         }
@@ -54,7 +48,7 @@ pub fn header(start: &Start<'_>) -> String {
     s
 }
 
-/// The column titles and rule line for a rule's thresholds.
+/// The column titles, with a column per threshold of the rule (in its order).
 pub fn column_titles(columns: &[&str]) -> String {
     let mut s = format!(
         "{:>6}  {:>9}  {:<6}  {:<20}  {:>10}",
@@ -80,7 +74,7 @@ pub fn row(record: &Record, t0: u64, columns: &[&str]) -> String {
         opt(d.delta, DIGITS)
     );
     for c in columns {
-        let _ = write!(s, "  {:>10}", opt(threshold(&d.thresholds, c), DIGITS));
+        let _ = write!(s, "  {:>10}", opt(d.thresholds.get(c), DIGITS));
     }
     let _ = write!(s, "  {:>6}", d.streak);
     s
@@ -118,7 +112,7 @@ impl<W: Write> Table<W> {
 
 impl<W: Write> Observer for Table<W> {
     fn start(&mut self, start: &Start<'_>) -> Result<()> {
-        self.columns = threshold_columns(start.gate.rule);
+        self.columns = start.gate.rule().thresholds();
         self.t0 = start.first_time.unwrap_or(0);
         self.pending = Some(format!(
             "{}\n{}\n",

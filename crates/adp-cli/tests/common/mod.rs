@@ -10,11 +10,8 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use adp_core::{Decision, Gate, GateConfig, State};
-use adp_log::{
-    ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, LoggedReason, LoggedState,
-    LoggedThresholds, WriterOptions,
-};
+use adp_core::{Decision, Gate, GateConfig};
+use adp_log::{ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
 
 /// A synthetic episode: chunks and the poses observed while executing them.
 #[derive(Debug, Clone)]
@@ -119,29 +116,6 @@ pub fn commanded_decisions(e: &Episode, cfg: GateConfig) -> Vec<Decision> {
         .iter()
         .map(|c| gate.step(c.as_flattened()).unwrap())
         .collect()
-}
-
-/// A gate decision as the log stores it.
-pub fn logged(d: &Decision) -> LoggedDecision {
-    let state = |s: State| match s {
-        State::Full => LoggedState::Full,
-        State::Pruned => LoggedState::Pruned,
-    };
-    let mut out = LoggedDecision::new(
-        d.window,
-        state(d.state),
-        d.reason.as_str().parse::<LoggedReason>().unwrap(),
-    );
-    out.delta = d.delta;
-    out.thresholds = LoggedThresholds {
-        mean: d.thresholds.mean,
-        ema: d.thresholds.ema,
-        max: d.thresholds.max,
-        min: d.thresholds.min,
-    };
-    out.raw = d.raw.map(state);
-    out.streak = Some(d.streak);
-    out
 }
 
 /// What a JSON log holds besides chunks and poses.
@@ -453,7 +427,7 @@ pub fn assert_line(line: &serde_json::Value, d: &Decision) {
     assert_eq!(line["streak"], d.streak, "{line}");
 }
 
-/// Every `.mcap` file under the conformance folder.
-pub fn conformance_files() -> Vec<PathBuf> {
+/// Every `.mcap` file under the conformance folder; `None` (said on stderr) without it.
+pub fn conformance_files() -> Option<Vec<PathBuf>> {
     adp_testkit::conformance_files("mcap")
 }

@@ -2,6 +2,7 @@
 //! [`fastjson`](super::fastjson) first, `serde_json` when it gives up), and any JSON
 //! message through a field path.
 
+use adp_core::{Reason, State, Thresholds};
 use serde::Deserialize;
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 
@@ -9,8 +10,7 @@ use super::fastjson;
 use super::layout::{pose_from_numbers, rows_from_layout};
 use crate::error::DecodeError;
 use crate::event::{
-    Action, ChunkConventions, ChunkEvent, DecisionEvent, Event, LoggedDecision, LoggedReason,
-    LoggedState, LoggedThresholds, PoseEvent,
+    Action, ChunkConventions, ChunkEvent, DecisionEvent, Event, LoggedDecision, PoseEvent,
 };
 use crate::path::FieldPath;
 
@@ -292,14 +292,14 @@ struct JsonDecision {
     window: u64,
     #[serde(default)]
     closed_window: Option<u64>,
-    state: LoggedState,
-    reason: LoggedReason,
+    state: State,
+    reason: Reason,
     #[serde(default)]
     delta: Option<f64>,
     #[serde(default)]
-    thresholds: Option<LoggedThresholds>,
+    thresholds: Option<Thresholds>,
     #[serde(default)]
-    raw: Option<LoggedState>,
+    raw: Option<State>,
     #[serde(default)]
     streak: Option<u32>,
 }

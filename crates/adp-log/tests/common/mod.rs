@@ -153,8 +153,8 @@ pub fn episode(
         t += 1;
         let d = adp_log::LoggedDecision::new(
             i as u64 + 2,
-            adp_log::LoggedState::Full,
-            adp_log::LoggedReason::InsufficientHistory,
+            adp_core::State::Full,
+            adp_core::Reason::InsufficientHistory,
         );
         w.write_decision(t, &d).unwrap();
         if flush_each_window {
