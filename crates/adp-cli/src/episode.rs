@@ -254,7 +254,7 @@ impl Report {
             outcome: outcome_name(o).into(),
             exit_code: o.exit_code(),
             error: None,
-            mode: Some(crate::engine::source_name(report.mode).into()),
+            mode: Some(report.mode.to_string()),
             windows: t.windows_run,
             pruned: t.pruned_run,
             decisions: t.decisions,
