@@ -9,10 +9,15 @@ comes here once and is converted once:
   then ``.numpy()``, which shares the tensor's memory (a contiguous ``float32`` CPU
   tensor is therefore never copied);
 - anything else (another dtype, a strided or reversed view, a list):
-  ``numpy.ascontiguousarray(obj, dtype=dtype)``.
+  ``numpy.ascontiguousarray(obj, dtype=dtype)``;
+- values beyond ``float32``'s range become ±inf without a warning (the gate treats
+  them as invalid input);
+- an array that is contiguous but not aligned for its dtype (a view such as
+  ``np.frombuffer(buf, np.float32, offset=1)``): copied once into aligned memory.
 
-Complex values, strings and objects NumPy cannot turn into numbers raise
-:class:`adp.InputTypeError` naming the argument.
+``None``, complex values, strings, and objects NumPy cannot turn into numbers (a list
+holding ``None``, which NumPy would turn into NaN) raise :class:`adp.InputTypeError`
+naming the argument.
 """
 
 from __future__ import annotations
@@ -48,12 +53,40 @@ def as_array(obj: Any, name: str, dtype: str) -> np.ndarray:
     kind = getattr(getattr(obj, "dtype", None), "kind", None)
     if kind == "c" or isinstance(obj, complex):
         raise InputTypeError(f"{name}: expected real numbers, got complex values")
-    if isinstance(obj, (str, bytes)):
+    if obj is None or isinstance(obj, (str, bytes)):
         raise InputTypeError(f"{name}: expected a numeric array, got {type(obj).__name__}")
+    if kind is None or kind == "O":
+        # A list (or an object array): NumPy would read None as NaN; refuse what is not
+        # a number instead.
+        try:
+            probe = np.asarray(obj)
+        except (TypeError, ValueError, OverflowError) as e:
+            raise InputTypeError(
+                f"{name}: expected a numeric array (numpy array, torch tensor or nested "
+                f"list), got {type(obj).__name__}: {_brief(e)}"
+            ) from e
+        if probe.dtype.kind not in "biuf":
+            raise InputTypeError(
+                f"{name}: expected numbers, got {type(obj).__name__} holding "
+                f"{probe.dtype.name} values"
+            )
+        obj = probe
     try:
-        return np.ascontiguousarray(obj, dtype=dtype)
-    except (TypeError, ValueError) as e:
+        # A float64 beyond float32's range becomes ±inf, which adp handles (a gate's
+        # fail-safe): no RuntimeWarning about it.
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.ascontiguousarray(obj, dtype=dtype)
+    except (TypeError, ValueError, OverflowError) as e:
         raise InputTypeError(
             f"{name}: expected a numeric array (numpy array, torch tensor or nested list), "
-            f"got {type(obj).__name__}: {e}"
+            f"got {type(obj).__name__}: {_brief(e)}"
         ) from e
+    if not out.flags.aligned:
+        out = out.copy()  # one copy into aligned memory
+    return out
+
+
+def _brief(e: BaseException, limit: int = 200) -> str:
+    """The message of ``e``, cut so that an error never echoes a whole value."""
+    text = str(e)
+    return text if len(text) <= limit else text[:limit] + f"… ({len(text)} characters)"

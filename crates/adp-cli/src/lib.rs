@@ -9,6 +9,7 @@
 //! - [`audit`]: logged decisions against replayed ones, window by window;
 //! - [`render`]: table, JSON Lines, CSV, SVG figure, summaries;
 //! - [`cost`]: the FLOPs estimate of a replay (SPEC §7);
+//! - [`output`]: output files that never touch an input, written whole or not at all;
 //! - [`episode`]: one replayed episode as a row of a fleet's table, and totals per task;
 //! - [`cli`] and [`commands`]: the command line; [`run`] (in [`entry`]) is the whole of
 //!   `adp-cli`, called by the binary and by the `adp-py` wheel's `adp-cli` command, and
@@ -40,6 +41,7 @@ pub mod engine;
 pub mod entry;
 pub mod episode;
 pub mod outcome;
+pub mod output;
 pub mod render;
 pub mod replay;
 

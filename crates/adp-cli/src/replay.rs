@@ -75,6 +75,7 @@ impl Source {
         let input: Box<dyn Read + Send> = match self {
             Source::Path(p) => {
                 let file = File::open(p).with_context(|| format!("cannot open {}", p.display()))?;
+                crate::commands::refuse_directory(p, &file)?;
                 match progress {
                     Some(bar) => Box::new(Counting {
                         inner: file,

@@ -33,3 +33,24 @@ pub enum Error {
 
 /// `Result` with [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// The longest excerpt of a user's value that an error message quotes.
+pub const BRIEF_CHARS: usize = 80;
+
+/// `text` cut to at most [`BRIEF_CHARS`] characters (with `…` and the full length when
+/// cut), so that an error message never echoes a whole value (a million-element list, a
+/// 10⁶-digit integer).
+///
+/// ```
+/// let long = "7".repeat(1000);
+/// let cut = adp_core::error::brief(&long);
+/// assert!(cut.chars().count() < 120 && cut.ends_with("(1000 characters)"));
+/// assert_eq!(adp_core::error::brief("0.5"), "0.5");
+/// ```
+pub fn brief(text: &str) -> String {
+    let mut chars = text.char_indices();
+    match chars.nth(BRIEF_CHARS) {
+        None => text.to_string(),
+        Some((end, _)) => format!("{}… ({} characters)", &text[..end], text.chars().count()),
+    }
+}

@@ -234,7 +234,8 @@ impl ModelCost {
     /// and scoring cost.
     ///
     /// # Errors
-    /// As [`ModelCost::kept_tokens`] and [`ModelCost::episode_flops`].
+    /// As [`ModelCost::validate`], [`ModelCost::kept_tokens`] and
+    /// [`ModelCost::episode_flops`].
     pub fn report(
         &self,
         ratio: f64,
@@ -242,6 +243,7 @@ impl ModelCost {
         rounding: Rounding,
         scoring: Scoring,
     ) -> Result<CostReport> {
+        self.validate()?;
         let kept = self.kept_tokens(ratio, rounding)?;
         let base_flops = self.base_flops();
         let pruned_flops = self.pruned_flops(kept, scoring);
@@ -259,6 +261,45 @@ impl ModelCost {
             mean_flops,
             flops_ratio: base_flops / mean_flops,
         })
+    }
+}
+
+/// The largest count a model description may hold (layers, widths, tokens): far above
+/// any real model, low enough that the sums and products of the cost model stay exact.
+pub const MAX_COUNT: usize = 1 << 32;
+
+impl ModelCost {
+    /// Checks a model description (a user's dict or JSON): at least one layer, positive
+    /// widths, a head geometry that holds (`kv_heads` divides `heads`, all positive), at
+    /// least one vision token, and every count at most [`MAX_COUNT`].
+    ///
+    /// # Errors
+    /// [`Error::Value`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let s = &self.sequence;
+        let counts = [
+            ("layers", self.layers, 1),
+            ("hidden", self.hidden, 1),
+            ("intermediate", self.intermediate, 1),
+            ("sequence.vision", s.vision, 1),
+            ("sequence.bos", s.bos, 0),
+            ("sequence.proprio", s.proprio, 0),
+            ("sequence.text", s.text, 0),
+            ("sequence.action", s.action, 0),
+            ("sequence.stop", s.stop, 0),
+            ("heads.heads", self.heads.heads, 1),
+            ("heads.kv_heads", self.heads.kv_heads, 1),
+            ("heads.head_dim", self.heads.head_dim, 1),
+        ];
+        for (name, n, least) in counts {
+            if n < least || n > MAX_COUNT {
+                return Err(Error::Value {
+                    name: "model",
+                    message: format!("{name} must be in {least}..={MAX_COUNT}, got {n}"),
+                });
+            }
+        }
+        self.heads.validate()
     }
 }
 

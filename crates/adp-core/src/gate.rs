@@ -41,6 +41,17 @@ use crate::motion::{Distance, Motion, WindowMotion, norm3};
 use crate::rule::RuleState;
 use crate::{Error, Result};
 
+/// The most poses an open observed window holds (see [`Gate::observe`]): beyond it the
+/// window is invalid and memory stays bounded when `close_window` is never called.
+pub const MAX_WINDOW_POSES: usize = 1 << 16;
+
+/// Whether a pose is usable: finite, and a quaternion (when given) finite and non-zero.
+fn valid_pose(position: &[f64; 3], orientation: Option<&[f64; 4]>) -> bool {
+    position.iter().all(|v| v.is_finite())
+        && orientation
+            .is_none_or(|q| q.iter().all(|v| v.is_finite()) && q.iter().any(|&v| v != 0.0))
+}
+
 /// The ADP gate for one episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Gate {
@@ -63,6 +74,10 @@ pub struct Gate {
     open_invalid: bool,
     /// Observed mode: the last observation was finite (so it may start the next window).
     last_valid: bool,
+    /// Observed mode: `observe` was called since the open window began (a window nothing
+    /// was reported for has no motion to measure: `invalid_input`).
+    #[serde(default)]
+    observed: bool,
     history: VecDeque<Decision>,
     history_limit: usize,
 }
@@ -89,6 +104,7 @@ impl Gate {
             open: WindowMotion::with_capacity(16),
             open_invalid: false,
             last_valid: true,
+            observed: false,
             history: VecDeque::new(),
             history_limit: 0,
             config,
@@ -112,6 +128,58 @@ impl Gate {
         while self.history.len() > limit {
             self.history.pop_front();
         }
+    }
+
+    /// Checks that a restored (deserialised) gate is one this type could have reached:
+    /// a valid config, a rule state of that config's rule, a window number ≥ 1, a pruned
+    /// streak that matches the state and the reset limit, a history within its limit, a
+    /// finite pose, an open window no larger than [`MAX_WINDOW_POSES`].
+    ///
+    /// # Errors
+    /// [`Error::Value`] (`state`) naming the inconsistency; [`Error::Config`] for a bad
+    /// config.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |message: String| {
+            Err(Error::Value {
+                name: "state",
+                message,
+            })
+        };
+        self.config.validate()?;
+        self.rule
+            .check(&self.config.rule(), self.config.initial_state)?;
+        if self.kinematics != self.config.kinematics() || self.motion != self.config.motion() {
+            return bad("the kinematics or motion measure is not the config's".into());
+        }
+        if self.window == 0 {
+            return bad("window numbers start at 1".into());
+        }
+        let streak_ok = match self.state {
+            State::Full => self.streak == 0,
+            State::Pruned => {
+                self.streak >= 1
+                    && u64::from(self.streak) <= self.window
+                    && (!self.config.reset || self.streak <= self.config.reset_limit.max(1))
+            }
+        };
+        if !streak_ok {
+            return bad(format!(
+                "a pruned streak of {} does not fit state {} in window {}",
+                self.streak, self.state, self.window
+            ));
+        }
+        if self.history.len() > self.history_limit
+            || self.history.iter().any(|d| d.window > self.window)
+        {
+            return bad("the history holds more, or later, decisions than it can".into());
+        }
+        if !self.pose.is_finite() {
+            return bad("the commanded pose is not finite".into());
+        }
+        if !self.open.is_consistent() || self.open.points() > MAX_WINDOW_POSES {
+            return bad("the open observed window is inconsistent".into());
+        }
+        Ok(())
     }
 
     /// The configuration.
@@ -166,20 +234,7 @@ impl Gate {
     ///
     /// Errors only on a bad shape; NaN or ±Inf gives a full, `invalid_input` decision.
     pub fn step<T: Copy + Into<f64>>(&mut self, chunk: &[T]) -> Result<Decision> {
-        if chunk.is_empty() || chunk.len() % ACTION_DIM != 0 {
-            return Err(Error::Shape {
-                name: "chunk",
-                expected: format!("ω × {ACTION_DIM} action values with ω ≥ 1"),
-                got: format!("{} values", chunk.len()),
-            });
-        }
-        if self.open.points() > 1 {
-            return Err(Error::Value {
-                name: "chunk",
-                message: "an observed window is open: close it with close_window() before step()"
-                    .to_string(),
-            });
-        }
+        self.check_chunk(chunk)?;
         if !chunk.iter().all(|&v| v.into().is_finite()) {
             return Ok(self.finish(None));
         }
@@ -188,15 +243,61 @@ impl Gate {
     }
 
     /// Commanded mode from a known start pose (for example the measured one).
+    ///
+    /// A start pose holding NaN or ±Inf makes the window invalid (full, `invalid_input`,
+    /// SPEC §4) and leaves the tracked pose as it was; bad shapes are errors as for
+    /// [`Gate::step`].
     pub fn step_from<T: Copy + Into<f64>>(
         &mut self,
         chunk: &[T],
         start: &Pose,
     ) -> Result<Decision> {
         if start.is_finite() {
+            let before = self.pose;
             self.pose = *start;
+            let decision = self.step(chunk);
+            if decision.is_err() {
+                self.pose = before;
+            }
+            return decision;
         }
-        self.step(chunk)
+        self.check_chunk(chunk)?;
+        Ok(self.finish(None))
+    }
+
+    /// Commanded mode from a start pose given as a position and a quaternion
+    /// `[x, y, z, w]`: as [`Gate::step_from`], and a zero (or non-finite) quaternion makes
+    /// the window invalid too.
+    pub fn step_from_quaternion<T: Copy + Into<f64>>(
+        &mut self,
+        chunk: &[T],
+        position: [f64; 3],
+        orientation: [f64; 4],
+    ) -> Result<Decision> {
+        if !valid_pose(&position, Some(&orientation)) {
+            self.check_chunk(chunk)?;
+            return Ok(self.finish(None));
+        }
+        self.step_from(chunk, &Pose::from_quaternion(position, orientation))
+    }
+
+    /// The checks [`Gate::step`] makes before it changes anything.
+    fn check_chunk<T>(&self, chunk: &[T]) -> Result<()> {
+        if chunk.is_empty() || chunk.len() % ACTION_DIM != 0 {
+            return Err(Error::Shape {
+                name: "chunk",
+                expected: format!("ω × {ACTION_DIM} action values with ω ≥ 1"),
+                got: format!("{} values", chunk.len()),
+            });
+        }
+        if self.open.points() > 1 || self.open_invalid {
+            return Err(Error::Value {
+                name: "chunk",
+                message: "an observed window is open: close it with close_window() before step()"
+                    .to_string(),
+            });
+        }
+        Ok(())
     }
 
     fn commanded_delta<T: Copy + Into<f64>>(&mut self, chunk: &[T]) -> Option<f64> {
@@ -252,13 +353,19 @@ impl Gate {
                     .to_string(),
             });
         }
-        let finite = position.iter().all(|v| v.is_finite())
-            && orientation
-                .is_none_or(|q| q.iter().all(|v| v.is_finite()) && q.iter().any(|&v| v != 0.0));
+        let finite = valid_pose(&position, orientation.as_ref());
         self.last_valid = finite;
+        self.observed = true;
         if !finite {
             self.open_invalid = true;
             return Ok(());
+        }
+        if self.open.points() >= MAX_WINDOW_POSES {
+            // Memory stays bounded when close_window() is never called: the window is
+            // invalid (no sensible δ over this many poses), its newest pose is kept to
+            // start the next one.
+            self.open_invalid = true;
+            self.open.restart(true);
         }
         match orientation {
             Some(q) if self.motion.needs_orientation() => {
@@ -272,8 +379,11 @@ impl Gate {
 
     /// Observed mode: closes the open window, computes its δ from the observed poses, and
     /// decides the next window's state. The window's last pose starts the next window.
+    ///
+    /// A window for which nothing was observed (no [`Gate::observe`] since the previous
+    /// close) has no motion to measure: full, `invalid_input` (SPEC §4's fail-safe).
     pub fn close_window(&mut self) -> Decision {
-        let delta = if self.open_invalid {
+        let delta = if self.open_invalid || !self.observed {
             None
         } else {
             let d = self.open.delta(&self.motion);
@@ -281,6 +391,7 @@ impl Gate {
         };
         self.open.restart(self.last_valid);
         self.open_invalid = false;
+        self.observed = false;
         self.finish(delta)
     }
 

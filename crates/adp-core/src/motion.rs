@@ -216,6 +216,26 @@ impl WindowMotion {
         self.points
     }
 
+    /// Whether a restored (deserialised) window is consistent: one step length per pair
+    /// of points, a first and a last point exactly when there are points, all finite.
+    pub fn is_consistent(&self) -> bool {
+        let finite = |p: &Option<([f64; 3], Option<Matrix3<f64>>)>| {
+            p.as_ref().is_none_or(|(p, r)| {
+                p.iter().all(|v| v.is_finite())
+                    && r.as_ref().is_none_or(|r| r.iter().all(|v| v.is_finite()))
+            })
+        };
+        let ends = match self.points {
+            0 => self.first.is_none() && self.last.is_none(),
+            _ => self.first.is_some() && self.last.is_some(),
+        };
+        ends && finite(&self.first)
+            && finite(&self.last)
+            && self.steps.len() == self.points.saturating_sub(1)
+            && self.angle_steps.len() <= self.steps.len()
+            && self.steps.iter().all(|s| *s >= 0.0) // NaN fails; an overflowed +Inf step is reachable
+    }
+
     /// Adds the next point (position, optional orientation). The caller checks finiteness.
     #[inline]
     pub fn push(&mut self, position: &[f64; 3], rotation: Option<&Matrix3<f64>>) {

@@ -332,6 +332,41 @@ impl RuleState {
         &self.rule
     }
 
+    /// The state a restored (deserialised) rule must be consistent with: `rule` with
+    /// initial state `initial`, a history no longer than the rule keeps, counts that
+    /// cover it.
+    pub fn check(&self, rule: &Rule, initial: State) -> Result<()> {
+        let bad = |message: String| {
+            Err(Error::Value {
+                name: "state",
+                message,
+            })
+        };
+        let fresh = RuleState::new(*rule, initial)?;
+        if self.rule != fresh.rule || self.initial != fresh.initial {
+            return bad("the rule's state is not the configured rule's".into());
+        }
+        if self.capacity != fresh.capacity || self.recent.len() > self.capacity {
+            return bad(format!(
+                "the rule keeps {} deltas, the state holds {} (capacity {})",
+                fresh.capacity,
+                self.recent.len(),
+                self.capacity
+            ));
+        }
+        if self.count < self.recent.len() as u64 {
+            return bad(format!(
+                "{} deltas seen but {} kept",
+                self.count,
+                self.recent.len()
+            ));
+        }
+        if self.recent.iter().any(|d| !(d.is_finite() && *d >= 0.0)) {
+            return bad("a kept delta is not a finite non-negative number".into());
+        }
+        Ok(())
+    }
+
     /// Number of valid deltas seen.
     pub fn count(&self) -> u64 {
         self.count

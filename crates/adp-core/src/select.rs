@@ -165,9 +165,13 @@ impl SelectConfig {
 pub fn parse_split(text: &str) -> Result<Vec<f64>> {
     text.split([':', ','])
         .map(|part| {
-            part.trim()
-                .parse::<f64>()
-                .map_err(|e| Error::Config(format!("split: cannot read {part:?} in {text:?}: {e}")))
+            part.trim().parse::<f64>().map_err(|e| {
+                Error::Config(format!(
+                    "split: cannot read {} in {}: {e}",
+                    crate::error::brief(&format!("{part:?}")),
+                    crate::error::brief(&format!("{text:?}"))
+                ))
+            })
         })
         .collect()
 }
@@ -235,7 +239,9 @@ pub fn keep_count(ratio: f64, len: usize, rounding: Rounding) -> Result<usize> {
 /// [`Error::Value`] for an empty view list, a view of size 0, weights that are negative,
 /// non-finite or all zero, a weight count that fits neither one per view nor two, and
 /// a configuration the reference's repair loop cannot settle (`k` below the number of
-/// views under official rounding; the reference would loop forever).
+/// views under official rounding; the reference would loop forever). Any `k` returns
+/// promptly: the repair counts in 128 bits, so quotas near `usize::MAX` cannot overflow
+/// their sum into a loop of `2⁶⁴` steps.
 ///
 /// ```
 /// use adp_core::select::{Rounding, view_quotas};
@@ -326,7 +332,9 @@ fn shares(views: usize, split: Option<&[f64]>) -> Result<Vec<f64>> {
 fn repair(quotas: &mut [usize], k: usize, shares: &[f64]) -> Result<()> {
     let mut order: Vec<usize> = (0..shares.len()).collect();
     order.sort_by(|&a, &b| shares[b].total_cmp(&shares[a])); // stable: ties keep view order
-    let mut sum: usize = quotas.iter().sum();
+    // u128: Σ quotas may exceed usize::MAX when k is close to it.
+    let mut sum: u128 = quotas.iter().map(|&q| q as u128).sum();
+    let k = k as u128;
     let mut idle = 0;
     let mut step = 0;
     while sum != k {

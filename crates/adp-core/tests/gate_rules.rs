@@ -383,7 +383,17 @@ fn observed_windows_share_their_boundary_pose() {
     assert_eq!(g.open_poses(), 1);
     g.observe([1.0, 2.0, 0.0], None).unwrap();
     assert_eq!(g.close_window().delta, Some(2.0));
-    // A window with a single point (the shared one) has δ = 0.
+    // A window nothing was observed for (only the shared pose) has no motion to
+    // measure: the fail-safe, not δ = 0.
+    let d = g.close_window();
+    assert_eq!(
+        (d.state, d.reason, d.delta),
+        (F, Reason::InvalidInput, None)
+    );
+    // A window whose one observation is its start pose has δ = 0 (SPEC §2: fewer than
+    // two points).
+    let mut g = Gate::preset("official").unwrap();
+    g.observe([0.5, 0.0, 0.0], None).unwrap();
     assert_eq!(g.close_window().delta, Some(0.0));
 }
 

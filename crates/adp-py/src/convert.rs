@@ -203,9 +203,25 @@ pub fn json_to_py<'py>(py: Python<'py>, value: &Value) -> PyResult<Bound<'py, Py
     })
 }
 
+/// How deep a Python value converted to JSON may nest (the depth serde_json allows a
+/// parsed document is 128): a deeper one, or one that contains itself
+/// (`d["selector"] = d`), is a `ConfigError`, never a stack overflow.
+pub const MAX_DEPTH: usize = 64;
+
 /// A Python value (`None`, `bool`, `int`, `float`, `str`, lists, tuples, dicts with string
-/// keys, NumPy scalars) as JSON. `name` is the argument, for messages.
+/// keys, NumPy scalars) as JSON, nested at most [`MAX_DEPTH`] deep. `name` is the
+/// argument, for messages.
 pub fn py_to_json(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Value> {
+    to_json(obj, name, 0)
+}
+
+fn too_deep(name: &str) -> PyErr {
+    errors::config(format!(
+        "{name}: nested deeper than {MAX_DEPTH} levels (does the value contain itself?)"
+    ))
+}
+
+fn to_json(obj: &Bound<'_, PyAny>, name: &str, depth: usize) -> PyResult<Value> {
     if obj.is_none() {
         return Ok(Value::Null);
     }
@@ -219,8 +235,10 @@ pub fn py_to_json(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Value> {
         if let Ok(u) = obj.extract::<u64>() {
             return Ok(Value::from(u));
         }
+        let digits = obj.str().map(|s| s.to_string_lossy().into_owned());
         return Err(errors::config(format!(
-            "{name}: integer {obj} is out of range"
+            "{name}: integer {} is out of range",
+            adp_core::error::brief(&digits.unwrap_or_default())
         )));
     }
     if let Ok(f) = obj.cast::<PyFloat>() {
@@ -230,14 +248,20 @@ pub fn py_to_json(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Value> {
         return Ok(Value::String(s.to_cow()?.into_owned()));
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        if depth >= MAX_DEPTH {
+            return Err(too_deep(name));
+        }
         let mut items = Vec::new();
         for item in obj.try_iter()? {
-            items.push(py_to_json(&item?, name)?);
+            items.push(to_json(&item?, name, depth + 1)?);
         }
         return Ok(Value::Array(items));
     }
     if let Ok(dict) = obj.cast::<PyDict>() {
-        return dict_to_json(dict, name).map(Value::Object);
+        if depth >= MAX_DEPTH {
+            return Err(too_deep(name));
+        }
+        return dict_entries(dict, name, depth + 1).map(Value::Object);
     }
     // NumPy scalars and other numbers: bool_, integers (via __index__), floats.
     let module = obj
@@ -271,14 +295,22 @@ fn float_json(f: f64, name: &str) -> PyResult<Value> {
         .ok_or_else(|| errors::config(format!("{name}: expected a finite number, got {f}")))
 }
 
-/// A `dict` with string keys as a JSON object.
+/// A `dict` with string keys as a JSON object (nested at most [`MAX_DEPTH`] deep).
 pub fn dict_to_json(dict: &Bound<'_, PyDict>, name: &str) -> PyResult<Map<String, Value>> {
+    dict_entries(dict, name, 1)
+}
+
+fn dict_entries(
+    dict: &Bound<'_, PyDict>,
+    name: &str,
+    depth: usize,
+) -> PyResult<Map<String, Value>> {
     let mut map = Map::new();
     for (k, v) in dict.iter() {
         let key: String = k.extract().map_err(|_| {
             errors::input_type(name, format!("keys must be strings, got {}", type_name(&k)))
         })?;
-        let value = py_to_json(&v, &key)?;
+        let value = to_json(&v, &adp_core::error::brief(&key), depth)?;
         map.insert(key, value);
     }
     Ok(map)

@@ -6,15 +6,16 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use serde_json::Value;
 
-use crate::convert;
 use crate::errors::{self, core};
+use crate::{args, convert};
 
 fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
     if let Ok(name) = obj.cast::<PyString>() {
         let name = &*name.to_cow()?;
         return ModelCost::preset(name).ok_or_else(|| {
             errors::config(format!(
-                "unknown model {name:?}; presets are {}",
+                "unknown model {}; presets are {}",
+                adp_core::error::brief(&format!("{name:?}")),
                 ModelCost::preset_names().join(", ")
             ))
         });
@@ -29,7 +30,11 @@ fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
         )
     })?;
     let map = convert::dict_to_json(dict, "model")?;
-    serde_json::from_value(Value::Object(map)).map_err(|e| errors::config(format!("model: {e}")))
+    let model: ModelCost = serde_json::from_value(Value::Object(map)).map_err(|e| {
+        errors::config(format!("model: {}", adp_core::error::brief(&e.to_string())))
+    })?;
+    core(model.validate())?;
+    Ok(model)
 }
 
 fn scoring(s: &str) -> PyResult<Scoring> {
@@ -40,7 +45,10 @@ fn scoring(s: &str) -> PyResult<Scoring> {
         "free" => Ok(Scoring::Free),
         other => Err(errors::value(
             "scoring",
-            format!("expected 'naive', 'factorised', 'cached' or 'free', got {other:?}"),
+            format!(
+                "expected 'naive', 'factorised', 'cached' or 'free', got {}",
+                adp_core::error::brief(&format!("{other:?}"))
+            ),
         )),
     }
 }
@@ -58,31 +66,37 @@ fn scoring(s: &str) -> PyResult<Scoring> {
 /// `ratio`, `pruned_share`, `kept`, `sequence_len`, `pruned_sequence_len`, `base_flops`,
 /// `score_flops`, `pruned_flops`, `mean_flops`, `flops_ratio`.
 #[pyfunction]
-#[pyo3(signature = (ratio, pruned_share, model = None, rounding = "official", scoring = "naive"))]
+#[pyo3(
+    signature = (ratio, pruned_share, model = None, rounding = String::from("official"), scoring = String::from("naive")),
+    text_signature = "(ratio, pruned_share, model=None, rounding='official', scoring='naive')"
+)]
 pub fn flops<'py>(
     py: Python<'py>,
-    ratio: f64,
-    pruned_share: f64,
+    #[pyo3(from_py_with = args::ratio)] ratio: f64,
+    #[pyo3(from_py_with = args::pruned_share)] pruned_share: f64,
     model: Option<&Bound<'py, PyAny>>,
-    rounding: &str,
-    scoring: &str,
+    #[pyo3(from_py_with = args::rounding)] rounding: String,
+    #[pyo3(from_py_with = args::scoring)] scoring: String,
 ) -> PyResult<Bound<'py, PyAny>> {
     let model = match model {
         Some(m) if !m.is_none() => self::model(m)?,
         _ => ModelCost::preset("openvla-oft-7b")
             .ok_or_else(|| errors::config("the openvla-oft-7b preset is missing"))?,
     };
-    let rounding = match rounding {
+    let rounding = match rounding.as_str() {
         "official" => adp_core::select::Rounding::Official,
         "paper" => adp_core::select::Rounding::Paper,
         other => {
             return Err(errors::value(
                 "rounding",
-                format!("expected 'official' or 'paper', got {other:?}"),
+                format!(
+                    "expected 'official' or 'paper', got {}",
+                    adp_core::error::brief(&format!("{other:?}"))
+                ),
             ));
         }
     };
-    let report = core(model.report(ratio, pruned_share, rounding, self::scoring(scoring)?))?;
+    let report = core(model.report(ratio, pruned_share, rounding, self::scoring(&scoring)?))?;
     let value = serde_json::to_value(report)
         .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
     convert::json_to_py(py, &value)
@@ -90,11 +104,18 @@ pub fn flops<'py>(
 
 /// The model description of a cost-model preset, as a dict (see `flops`).
 #[pyfunction]
-#[pyo3(signature = (name = "openvla-oft-7b"))]
-pub fn flops_model<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-    let model = ModelCost::preset(name).ok_or_else(|| {
+#[pyo3(
+    signature = (name = String::from("openvla-oft-7b")),
+    text_signature = "(name='openvla-oft-7b')"
+)]
+pub fn flops_model<'py>(
+    py: Python<'py>,
+    #[pyo3(from_py_with = args::name)] name: String,
+) -> PyResult<Bound<'py, PyAny>> {
+    let model = ModelCost::preset(&name).ok_or_else(|| {
         errors::config(format!(
-            "unknown model {name:?}; presets are {}",
+            "unknown model {}; presets are {}",
+            adp_core::error::brief(&format!("{name:?}")),
             ModelCost::preset_names().join(", ")
         ))
     })?;

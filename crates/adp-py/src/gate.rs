@@ -3,12 +3,12 @@
 use std::sync::{Mutex, MutexGuard};
 
 use adp_core::config::{Config, GateConfig, Note, SelectorSettings};
-use adp_core::kinematics::Pose;
 use adp_core::{Decision, Gate, Reason, State, Thresholds};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
 use serde_json::{Value, json};
 
+use crate::args;
 use crate::convert::{self, Floats};
 use crate::errors::{self, core};
 
@@ -102,13 +102,16 @@ fn history_limit(limit: Option<usize>) -> usize {
 #[pymethods]
 impl PyGate {
     #[new]
-    #[pyo3(signature = (preset = "official", *, history_limit = None, **overrides))]
+    #[pyo3(
+        signature = (preset = String::from("official"), *, history_limit = None, **overrides),
+        text_signature = "(preset='official', *, history_limit=None, **overrides)"
+    )]
     fn new(
-        preset: &str,
-        history_limit: Option<usize>,
+        #[pyo3(from_py_with = args::preset)] preset: String,
+        #[pyo3(from_py_with = args::history_limit)] history_limit: Option<usize>,
         overrides: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let mut gate = core(GateConfig::preset(preset))?;
+        let mut gate = core(GateConfig::preset(&preset))?;
         if let Some(overrides) = overrides {
             for (key, value) in overrides.iter() {
                 let key: String = key.extract()?;
@@ -131,7 +134,10 @@ impl PyGate {
     /// reads them (SPEC §4), and keys it ignores are listed in `gate.notes`.
     #[staticmethod]
     #[pyo3(signature = (config, *, history_limit = None))]
-    fn from_config(config: &Bound<'_, PyAny>, history_limit: Option<usize>) -> PyResult<Self> {
+    fn from_config(
+        config: &Bound<'_, PyAny>,
+        #[pyo3(from_py_with = args::history_limit)] history_limit: Option<usize>,
+    ) -> PyResult<Self> {
         let config = config_from_object(config)?;
         PyGate::with_config(config, self::history_limit(history_limit))
     }
@@ -226,7 +232,7 @@ impl PyGate {
     }
 
     /// Changes how many decisions `history` keeps (the oldest go first).
-    fn set_history_limit(&self, limit: usize) {
+    fn set_history_limit(&self, #[pyo3(from_py_with = args::limit)] limit: usize) {
         let mut inner = self.lock();
         inner.gate.set_history_limit(limit);
         inner.history_limit = limit;
@@ -283,8 +289,9 @@ impl PyGate {
     /// (`ω × 7`, rows `[Δx, Δy, Δz, Δφ, Δθ, Δψ, g]`), composed from the pose where the
     /// previous chunk ended (identity at first, or `start_position` /
     /// `start_orientation` `[x, y, z, w]` when given), and returns the next window's
-    /// decision. Raises `ShapeError` for a bad shape; NaN or ±Inf gives a full,
-    /// `invalid_input` decision.
+    /// decision. Raises `ShapeError` for a bad shape; NaN or ±Inf (in the actions or the
+    /// start pose, or an all-zero start quaternion) gives a full, `invalid_input`
+    /// decision.
     #[pyo3(signature = (actions, *, start_position = None, start_orientation = None))]
     fn step(
         &self,
@@ -313,7 +320,7 @@ impl PyGate {
                     }
                     None => [0.0, 0.0, 0.0, 1.0],
                 };
-                Some(Pose::from_quaternion(p, q))
+                Some((p, q))
             }
             (None, Some(_)) => {
                 return Err(errors::value(
@@ -327,8 +334,8 @@ impl PyGate {
         let decision = match (&chunk, start) {
             (Floats::F32(a), None) => gate.step(a.slice("actions")?),
             (Floats::F64(a), None) => gate.step(a.slice("actions")?),
-            (Floats::F32(a), Some(pose)) => gate.step_from(a.slice("actions")?, &pose),
-            (Floats::F64(a), Some(pose)) => gate.step_from(a.slice("actions")?, &pose),
+            (Floats::F32(a), Some((p, q))) => gate.step_from_quaternion(a.slice("actions")?, p, q),
+            (Floats::F64(a), Some((p, q))) => gate.step_from_quaternion(a.slice("actions")?, p, q),
         };
         core(decision).map(PyDecision)
     }
@@ -356,7 +363,8 @@ impl PyGate {
     }
 
     /// Observed mode: closes the open window, computes its δ from the observed poses
-    /// (SPEC §2) and returns the next window's decision (SPEC §3–4).
+    /// (SPEC §2) and returns the next window's decision (SPEC §3–4). A window nothing was
+    /// observed for is full, `invalid_input`.
     fn close_window(&self) -> PyDecision {
         PyDecision(self.lock().gate.close_window())
     }
@@ -364,7 +372,7 @@ impl PyGate {
     /// Decides the next window from a δ computed elsewhere (`None` or NaN: invalid
     /// input, a full decision).
     #[pyo3(signature = (delta))]
-    fn decide(&self, delta: Option<f64>) -> PyDecision {
+    fn decide(&self, #[pyo3(from_py_with = args::delta)] delta: Option<f64>) -> PyDecision {
         PyDecision(self.lock().gate.decide(delta))
     }
 
@@ -413,8 +421,15 @@ impl PyGate {
         Ok(PyBytes::new(py, &bytes))
     }
 
-    /// Restores what `__getstate__` returned.
-    fn __setstate__(&self, state: &Bound<'_, PyBytes>) -> PyResult<()> {
+    /// Restores what `__getstate__` returned, after checking that it is a state a gate
+    /// can be in (`Gate::validate`); a rejected state changes nothing.
+    fn __setstate__(&self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let state = state.cast::<PyBytes>().map_err(|_| {
+            errors::input_type(
+                "state",
+                format!("expected bytes, got {}", convert::type_name(state)),
+            )
+        })?;
         let bad =
             |e: &dyn std::fmt::Display| errors::value("state", format!("not a gate state: {e}"));
         let value: Value = serde_json::from_slice(state.as_bytes()).map_err(|e| bad(&e))?;
@@ -422,12 +437,15 @@ impl PyGate {
             return Err(bad(&format!("expected version {STATE_VERSION}")));
         }
         let field = |k: &str| value.get(k).cloned().unwrap_or(Value::Null);
-        let inner = Inner {
+        let mut inner = Inner {
             gate: serde_json::from_value(field("gate")).map_err(|e| bad(&e))?,
             selector: serde_json::from_value(field("selector")).map_err(|e| bad(&e))?,
             notes: serde_json::from_value(field("notes")).map_err(|e| bad(&e))?,
             history_limit: serde_json::from_value(field("history_limit")).map_err(|e| bad(&e))?,
         };
+        inner.gate.validate().map_err(|e| bad(&e))?;
+        inner.selector.validate().map_err(|e| bad(&e))?;
+        inner.gate.set_history_limit(inner.history_limit);
         *self.lock() = inner;
         Ok(())
     }
@@ -457,8 +475,15 @@ fn name(value: serde_json::Result<Value>) -> String {
 pub struct PyDecision(pub Decision);
 
 fn parse_state(name: &str, s: &str) -> PyResult<State> {
-    s.parse()
-        .map_err(|_| errors::value(name, format!("expected 'full' or 'pruned', got {s:?}")))
+    s.parse().map_err(|_| {
+        errors::value(
+            name,
+            format!(
+                "expected 'full' or 'pruned', got {}",
+                adp_core::error::brief(&format!("{s:?}"))
+            ),
+        )
+    })
 }
 
 fn unknown_threshold(name: &str) -> String {
@@ -482,30 +507,42 @@ impl PyDecision {
     #[new]
     #[pyo3(signature = (window, state, reason, delta = None, thresholds = None, raw = None, streak = 0))]
     fn new(
-        window: u64,
-        state: &str,
-        reason: &str,
-        delta: Option<f64>,
-        thresholds: Option<&Bound<'_, PyDict>>,
-        raw: Option<&str>,
-        streak: u32,
+        #[pyo3(from_py_with = args::window)] window: u64,
+        #[pyo3(from_py_with = args::state)] state: String,
+        #[pyo3(from_py_with = args::reason)] reason: String,
+        #[pyo3(from_py_with = args::delta)] delta: Option<f64>,
+        thresholds: Option<&Bound<'_, PyAny>>,
+        #[pyo3(from_py_with = args::raw)] raw: Option<String>,
+        #[pyo3(from_py_with = args::streak)] streak: u32,
     ) -> PyResult<Self> {
+        let (state, reason, raw) = (state.as_str(), reason.as_str(), raw.as_deref());
         let reason: Reason = reason.parse().map_err(|_| {
             errors::value(
                 "reason",
                 format!(
-                    "expected one of {}, got {reason:?}",
-                    Reason::ALL.map(Reason::as_str).join(", ")
+                    "expected one of {}, got {}",
+                    Reason::ALL.map(Reason::as_str).join(", "),
+                    adp_core::error::brief(&format!("{reason:?}"))
                 ),
             )
         })?;
         let mut t = Thresholds::default();
-        if let Some(d) = thresholds {
+        if let Some(d) = thresholds.filter(|d| !d.is_none()) {
+            let d = d.cast::<PyDict>().map_err(|_| {
+                errors::input_type(
+                    "thresholds",
+                    format!("expected a dict, got {}", convert::type_name(d)),
+                )
+            })?;
             for (k, v) in d.iter() {
-                let k: String = k.extract()?;
-                let v: Option<f64> = v.extract()?;
-                t.set(&k, v)
-                    .map_err(|_| errors::value("thresholds", unknown_threshold(&k)))?;
+                let k = args::text(&k, "thresholds")?;
+                let v = match v.is_none() {
+                    true => None,
+                    false => Some(args::float(&v, "thresholds")?),
+                };
+                t.set(&k, v).map_err(|_| {
+                    errors::value("thresholds", unknown_threshold(&adp_core::error::brief(&k)))
+                })?;
             }
         }
         Ok(PyDecision(Decision {

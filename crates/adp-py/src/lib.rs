@@ -12,10 +12,12 @@
 //! - [`logger`]: `EpisodeLogger` (MCAP logs through `adp-log`);
 //! - [`replay`]: `replay`, `Replay` (a log through a gate and its audit, as `adp-cli replay`);
 //! - [`cli`]: `cli_main`, the `adp-cli` command line of the wheel;
-//! - [`convert`]: arrays in (in place when possible), JSON-like values in and out.
+//! - [`convert`]: arrays in (in place when possible), JSON-like values in and out;
+//! - [`args`]: scalar arguments read with adp's exceptions.
 //!
 //! The Python package `adp` re-exports all of it; its stubs are `python/adp/_adp.pyi`.
 
+pub mod args;
 pub mod cli;
 pub mod convert;
 pub mod errors;

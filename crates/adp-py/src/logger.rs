@@ -3,14 +3,16 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use adp_log::{ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
 use pyo3::prelude::*;
+use pyo3::sync::MutexExt;
 use pyo3::types::{PyDict, PyType};
 
+use crate::args;
 use crate::convert::{self, Floats};
 use crate::errors::{self, log};
 use crate::gate::{PyDecision, PyGate};
@@ -36,10 +38,29 @@ struct Open {
 /// Every write takes an optional `time_ns` (log time, nanoseconds, one clock for the
 /// whole episode); without it the logger uses the wall clock, nudged so that log times
 /// strictly increase in the order of the calls.
+///
+/// A logger holds an exclusive lock on its file (`flock`, on Unix) while it is open: a
+/// second logger (in this process or another) on the same file raises `LogError`
+/// before touching it. Its methods may be called from several threads; none waits for
+/// the logger's lock while holding the GIL.
 #[pyclass(frozen, module = "adp", name = "EpisodeLogger")]
 pub struct PyEpisodeLogger {
     path: PathBuf,
     inner: Mutex<Option<Open>>,
+}
+
+/// `path`: a `str` or `os.PathLike` (as `PathBuf` extraction reads it), with adp's
+/// exception when it is neither.
+fn path_arg(obj: &Bound<'_, PyAny>) -> PyResult<PathBuf> {
+    obj.extract::<PathBuf>().map_err(|_| {
+        errors::input_type(
+            "path",
+            format!(
+                "expected a str or os.PathLike path, got {}",
+                convert::type_name(obj)
+            ),
+        )
+    })
 }
 
 fn now_ns() -> u64 {
@@ -50,17 +71,23 @@ fn now_ns() -> u64 {
 }
 
 impl PyEpisodeLogger {
-    fn lock(&self) -> MutexGuard<'_, Option<Open>> {
-        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    /// The logger's state, locked without holding the GIL while waiting: a thread that
+    /// holds the lock may release the GIL (`flush`, `close`), and one that waited for the
+    /// lock holding the GIL would then deadlock with it.
+    fn lock(&self, py: Python<'_>) -> MutexGuard<'_, Option<Open>> {
+        self.inner
+            .lock_py_attached(py)
+            .unwrap_or_else(|p| p.into_inner())
     }
 
     /// Runs `f` on the open writer with the log time to use.
     fn with_open<T>(
         &self,
+        py: Python<'_>,
         time_ns: Option<u64>,
         f: impl FnOnce(&mut Open, u64) -> PyResult<T>,
     ) -> PyResult<T> {
-        let mut guard = self.lock();
+        let mut guard = self.lock(py);
         let open = guard.as_mut().ok_or_else(|| {
             errors::LogError::new_err(format!("{}: the logger is closed", self.path.display()))
         })?;
@@ -80,6 +107,45 @@ impl PyEpisodeLogger {
     }
 }
 
+/// Opens `path` for writing, exclusively: the lock is taken before the file is
+/// truncated, so a second logger on an open log refuses without damaging it.
+fn open_exclusive(path: &Path) -> adp_log::Result<File> {
+    let open_error = |source: std::io::Error| adp_log::Error::Open {
+        // The path as given, cut short: an error never echoes a whole value.
+        path: PathBuf::from(adp_core::error::brief(&path.to_string_lossy())),
+        source,
+    };
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(open_error)?;
+    lock_exclusive(&file).map_err(open_error)?;
+    file.set_len(0).map_err(open_error)?;
+    Ok(file)
+}
+
+#[cfg(unix)]
+fn lock_exclusive(file: &File) -> std::io::Result<()> {
+    use rustix::fs::{FlockOperation, flock};
+    flock(file, FlockOperation::NonBlockingLockExclusive).map_err(|e| {
+        if e == rustix::io::Errno::WOULDBLOCK {
+            std::io::Error::new(
+                std::io::ErrorKind::WouldBlock,
+                "another EpisodeLogger (or process) is writing this file",
+            )
+        } else {
+            std::io::Error::from(e)
+        }
+    })
+}
+
+#[cfg(not(unix))]
+fn lock_exclusive(_file: &File) -> std::io::Result<()> {
+    Ok(())
+}
+
 fn compression(s: &str) -> PyResult<ChunkCompression> {
     match s {
         "lz4" => Ok(ChunkCompression::Lz4),
@@ -95,16 +161,37 @@ fn compression(s: &str) -> PyResult<ChunkCompression> {
 #[pymethods]
 impl PyEpisodeLogger {
     #[new]
-    #[pyo3(signature = (path, *, gate = None, metadata = None, compression = "lz4"))]
+    #[pyo3(
+        signature = (path, *, gate = None, metadata = None, compression = String::from("lz4")),
+        text_signature = "(path, *, gate=None, metadata=None, compression='lz4')"
+    )]
     fn new(
         py: Python<'_>,
-        path: PathBuf,
-        gate: Option<&Bound<'_, PyGate>>,
-        metadata: Option<&Bound<'_, PyDict>>,
-        compression: &str,
+        #[pyo3(from_py_with = path_arg)] path: PathBuf,
+        gate: Option<&Bound<'_, PyAny>>,
+        metadata: Option<&Bound<'_, PyAny>>,
+        #[pyo3(from_py_with = args::compression)] compression: String,
     ) -> PyResult<Self> {
+        let gate = match gate.filter(|g| !g.is_none()) {
+            None => None,
+            Some(g) => Some(g.cast::<PyGate>().map_err(|_| {
+                errors::input_type(
+                    "gate",
+                    format!("expected an adp.Gate, got {}", convert::type_name(g)),
+                )
+            })?),
+        };
+        let metadata = match metadata.filter(|m| !m.is_none()) {
+            None => None,
+            Some(m) => Some(m.cast::<PyDict>().map_err(|_| {
+                errors::input_type(
+                    "metadata",
+                    format!("expected a dict, got {}", convert::type_name(m)),
+                )
+            })?),
+        };
         let options = WriterOptions {
-            compression: self::compression(compression)?,
+            compression: self::compression(&compression)?,
             ..WriterOptions::default()
         };
         let mut meta = LogMetadata::new();
@@ -126,7 +213,8 @@ impl PyEpisodeLogger {
         }
         let target = path.clone();
         let writer = py.detach(move || -> adp_log::Result<_> {
-            let mut w = EpisodeWriter::create_with(&target, options)?;
+            let file = open_exclusive(&target)?;
+            let mut w = EpisodeWriter::with_options(BufWriter::new(file), options)?;
             w.write_metadata(&meta)?;
             Ok(w)
         });
@@ -148,8 +236,8 @@ impl PyEpisodeLogger {
 
     /// Whether `close()` was called.
     #[getter]
-    fn closed(&self) -> bool {
-        self.lock().is_none()
+    fn closed(&self, py: Python<'_>) -> bool {
+        self.lock(py).is_none()
     }
 
     /// Logs the action chunk `actions` (`ω × 7`) that the policy decoded for the next
@@ -159,8 +247,8 @@ impl PyEpisodeLogger {
     fn chunk(
         &self,
         actions: &Bound<'_, PyAny>,
-        time_ns: Option<u64>,
-        index: Option<u64>,
+        #[pyo3(from_py_with = args::time_ns)] time_ns: Option<u64>,
+        #[pyo3(from_py_with = args::index)] index: Option<u64>,
     ) -> PyResult<u64> {
         let chunk = Floats::read(actions, "actions")?;
         let rows: Vec<[f64; 7]> = match (&chunk, chunk.shape()) {
@@ -182,7 +270,7 @@ impl PyEpisodeLogger {
                 ));
             }
         };
-        self.with_open(time_ns, |open, t| {
+        self.with_open(actions.py(), time_ns, |open, t| {
             if !open.omega_written {
                 let meta = LogMetadata::new().with(LogMetadata::OMEGA_KEY, rows.len().to_string());
                 log(open.writer.write_metadata(&meta))?;
@@ -203,14 +291,14 @@ impl PyEpisodeLogger {
         &self,
         position: &Bound<'_, PyAny>,
         orientation: Option<&Bound<'_, PyAny>>,
-        time_ns: Option<u64>,
-        step: Option<u64>,
+        #[pyo3(from_py_with = args::time_ns)] time_ns: Option<u64>,
+        #[pyo3(from_py_with = args::step)] step: Option<u64>,
     ) -> PyResult<u64> {
         let p = convert::floats::<3>(position, "position", "[x, y, z] (metres)")?;
         let q = orientation
             .map(|q| convert::floats::<4>(q, "orientation", "[x, y, z, w] (quaternion)"))
             .transpose()?;
-        self.with_open(time_ns, |open, t| match step {
+        self.with_open(position.py(), time_ns, |open, t| match step {
             Some(s) => log(open.writer.write_pose_step(t, s, p, q)).map(|()| s),
             None => log(open.writer.write_pose(t, p, q)),
         })
@@ -218,15 +306,34 @@ impl PyEpisodeLogger {
 
     /// Logs a gate decision (what `Gate.step` or `Gate.close_window` returned).
     #[pyo3(signature = (decision, *, time_ns = None))]
-    fn decision(&self, decision: &Bound<'_, PyDecision>, time_ns: Option<u64>) -> PyResult<()> {
-        let record = LoggedDecision::from(&decision.get().0);
-        self.with_open(time_ns, |open, t| {
+    fn decision(
+        &self,
+        decision: &Bound<'_, PyAny>,
+        #[pyo3(from_py_with = args::time_ns)] time_ns: Option<u64>,
+    ) -> PyResult<()> {
+        let d = decision.cast::<PyDecision>().map_err(|_| {
+            errors::input_type(
+                "decision",
+                format!(
+                    "expected an adp.Decision, got {}",
+                    convert::type_name(decision)
+                ),
+            )
+        })?;
+        let record = LoggedDecision::from(&d.get().0);
+        self.with_open(decision.py(), time_ns, |open, t| {
             log(open.writer.write_decision(t, &record))
         })
     }
 
     /// Adds entries to the log's `adp` metadata (later entries replace equal keys).
-    fn metadata(&self, entries: &Bound<'_, PyDict>) -> PyResult<()> {
+    fn metadata(&self, entries: &Bound<'_, PyAny>) -> PyResult<()> {
+        let entries = entries.cast::<PyDict>().map_err(|_| {
+            errors::input_type(
+                "entries",
+                format!("expected a dict, got {}", convert::type_name(entries)),
+            )
+        })?;
         let mut meta = LogMetadata::new();
         for (k, v) in entries.iter() {
             let key: String = k
@@ -238,13 +345,15 @@ impl PyEpisodeLogger {
             };
             meta = meta.with(key, value);
         }
-        self.with_open(Some(0), |open, _| log(open.writer.write_metadata(&meta)))
+        self.with_open(entries.py(), Some(0), |open, _| {
+            log(open.writer.write_metadata(&meta))
+        })
     }
 
     /// Ends the current MCAP chunk and flushes the file: a crash after this loses nothing
     /// written before it.
     fn flush(&self, py: Python<'_>) -> PyResult<()> {
-        let mut guard = self.lock();
+        let mut guard = self.lock(py);
         let open = guard.as_mut().ok_or_else(|| {
             errors::LogError::new_err(format!("{}: the logger is closed", self.path.display()))
         })?;
@@ -254,7 +363,7 @@ impl PyEpisodeLogger {
 
     /// Writes the summary and footer and closes the file. Closing twice does nothing.
     fn close(&self, py: Python<'_>) -> PyResult<()> {
-        let open = self.lock().take();
+        let open = self.lock(py).take();
         match open {
             Some(open) => log(py.detach(move || open.writer.finish().map(drop))),
             None => Ok(()),
@@ -277,11 +386,11 @@ impl PyEpisodeLogger {
         Ok(false)
     }
 
-    fn __repr__(&self) -> String {
+    fn __repr__(&self, py: Python<'_>) -> String {
         format!(
             "EpisodeLogger({:?}, closed={})",
             self.path.display().to_string(),
-            if self.closed() { "True" } else { "False" }
+            if self.closed(py) { "True" } else { "False" }
         )
     }
 }

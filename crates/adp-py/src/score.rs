@@ -8,6 +8,7 @@ use adp_core::score::{self as core_score, Heads, LayerWeights, Query};
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
 
+use crate::args;
 use crate::convert::{self, Array};
 use crate::errors::{self, core};
 
@@ -75,6 +76,31 @@ fn sample(data: &[f32], stride: usize, b: usize) -> &[f32] {
     }
 }
 
+/// A zeroed output of `samples × len` scores, allocated only once the shapes are checked
+/// and refused (not aborted on) when it cannot be: `samples` comes from the caller's
+/// batch axis, which an empty array can make as large as it likes.
+fn output(samples: usize, len: usize, text_len: usize) -> PyResult<Vec<f32>> {
+    if text_len == 0 {
+        return Err(errors::shape(
+            "text",
+            "at least one text token (L_txt ≥ 1)",
+            "L_txt = 0",
+        ));
+    }
+    let too_large = || {
+        errors::shape(
+            "scores",
+            "an output that fits in memory",
+            format!("{samples} × {len} scores"),
+        )
+    };
+    let n = samples.checked_mul(len).ok_or_else(too_large)?;
+    let mut out = Vec::new();
+    out.try_reserve_exact(n).map_err(|_| too_large())?;
+    out.resize(n, 0.0);
+    Ok(out)
+}
+
 /// Scores into an owned `(L,)` or `(B, L)` array.
 fn scores_array<'py>(
     py: Python<'py>,
@@ -116,8 +142,8 @@ pub fn score<'py>(
     py: Python<'py>,
     q: &Bound<'py, PyAny>,
     k: &Bound<'py, PyAny>,
-    heads: usize,
-    kv_heads: Option<usize>,
+    #[pyo3(from_py_with = args::heads)] heads: usize,
+    #[pyo3(from_py_with = args::kv_heads)] kv_heads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let q = Rows::read(q, "q", "(L_txt, N_h·d)")?;
     let k = Rows::read(k, "k", "(L_vis, N_kv·d)")?;
@@ -139,8 +165,8 @@ pub fn score<'py>(
     let (text_len, vision_len) = (q.len, k.len);
     let (q_stride, k_stride) = (q.stride(), k.stride());
     let samples = batch.unwrap_or(1);
+    let mut out = output(samples, vision_len, text_len)?;
     let out = py.detach(|| -> adp_core::Result<Vec<f32>> {
-        let mut out = vec![0.0_f32; samples * vision_len];
         for (b, out) in out.chunks_exact_mut(vision_len.max(1)).enumerate() {
             core_score::score_projections_into(
                 sample(q_data, q_stride, b),
@@ -294,12 +320,12 @@ impl PyQuery {
         text: &Bound<'py, PyAny>,
         w_q: &Bound<'py, PyAny>,
         w_k: &Bound<'py, PyAny>,
-        heads: usize,
-        kv_heads: Option<usize>,
+        #[pyo3(from_py_with = args::heads)] heads: usize,
+        #[pyo3(from_py_with = args::kv_heads)] kv_heads: Option<usize>,
         b_q: Option<&Bound<'py, PyAny>>,
         b_k: Option<&Bound<'py, PyAny>>,
         norm_weight: Option<&Bound<'py, PyAny>>,
-        eps: f64,
+        #[pyo3(from_py_with = args::eps)] eps: f64,
     ) -> PyResult<Self> {
         let weights = Weights::read(w_q, w_k, heads, kv_heads, b_q, b_k, norm_weight, eps)?;
         let text = Rows::read(text, "text", "(L_txt, D)")?;
@@ -417,12 +443,12 @@ pub fn score_hidden<'py>(
     vision: &Bound<'py, PyAny>,
     w_q: &Bound<'py, PyAny>,
     w_k: &Bound<'py, PyAny>,
-    heads: usize,
-    kv_heads: Option<usize>,
+    #[pyo3(from_py_with = args::heads)] heads: usize,
+    #[pyo3(from_py_with = args::kv_heads)] kv_heads: Option<usize>,
     b_q: Option<&Bound<'py, PyAny>>,
     b_k: Option<&Bound<'py, PyAny>>,
     norm_weight: Option<&Bound<'py, PyAny>>,
-    eps: f64,
+    #[pyo3(from_py_with = args::eps)] eps: f64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let weights = Weights::read(w_q, w_k, heads, kv_heads, b_q, b_k, norm_weight, eps)?;
     let text = Rows::read(text, "text", "(L_txt, D)")?;
@@ -435,8 +461,8 @@ pub fn score_hidden<'py>(
     let (text_len, vision_len, geometry) = (text.len, vision.len, weights.heads);
     let (t_stride, v_stride) = (text.stride(), vision.stride());
     let samples = batch.unwrap_or(1);
+    let mut out = output(samples, vision_len, text_len)?;
     let out = py.detach(|| -> adp_core::Result<Vec<f32>> {
-        let mut out = vec![0.0_f32; samples * vision_len];
         // One query when the text is shared by the batch.
         let shared = match t_stride {
             0 => Some(Query::build(t_data, text_len, layer, geometry)?),

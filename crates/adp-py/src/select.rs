@@ -4,10 +4,10 @@
 use adp_core::select::{self as core_select, BatchMode, Order, Rounding, SelectConfig};
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyInt, PyString};
+use pyo3::types::{PyInt, PyList, PyString, PyTuple};
 
-use crate::convert;
 use crate::errors::{self, core};
+use crate::{args, convert};
 
 fn rounding(s: &str) -> PyResult<Rounding> {
     match s {
@@ -15,7 +15,10 @@ fn rounding(s: &str) -> PyResult<Rounding> {
         "paper" => Ok(Rounding::Paper),
         other => Err(errors::value(
             "rounding",
-            format!("expected 'official' or 'paper', got {other:?}"),
+            format!(
+                "expected 'official' or 'paper', got {}",
+                adp_core::error::brief(&format!("{other:?}"))
+            ),
         )),
     }
 }
@@ -26,7 +29,10 @@ fn order(s: &str) -> PyResult<Order> {
         "score" => Ok(Order::Score),
         other => Err(errors::value(
             "order",
-            format!("expected 'position' or 'score', got {other:?}"),
+            format!(
+                "expected 'position' or 'score', got {}",
+                adp_core::error::brief(&format!("{other:?}"))
+            ),
         )),
     }
 }
@@ -38,6 +44,13 @@ fn split(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
     };
     if let Ok(s) = obj.cast::<PyString>() {
         return core(core_select::parse_split(&s.to_cow()?)).map(Some);
+    }
+    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        let mut weights = Vec::new();
+        for item in obj.try_iter()? {
+            weights.push(args::float(&item?, "split")?);
+        }
+        return Ok(Some(weights));
     }
     obj.extract::<Vec<f64>>().map(Some).map_err(|_| {
         errors::input_type(
@@ -56,8 +69,8 @@ fn views(obj: Option<&Bound<'_, PyAny>>, len: usize) -> PyResult<Option<Vec<usiz
         return Ok(None);
     };
     if obj.is_instance_of::<PyInt>() {
-        let count: usize = obj.extract()?;
-        if count == 0 || len % count != 0 {
+        let count = args::uint(obj, "views", u64::from(u32::MAX))? as usize;
+        if count == 0 || count > len || len % count != 0 {
             return Err(errors::shape(
                 "views",
                 format!("a number of equal views dividing the {len} vision tokens"),
@@ -66,15 +79,7 @@ fn views(obj: Option<&Bound<'_, PyAny>>, len: usize) -> PyResult<Option<Vec<usiz
         }
         return Ok(Some(vec![len / count; count]));
     }
-    obj.extract::<Vec<usize>>().map(Some).map_err(|_| {
-        errors::input_type(
-            "views",
-            format!(
-                "expected view sizes such as [256, 256] or a number of equal views, got {}",
-                convert::type_name(obj)
-            ),
-        )
-    })
+    args::view_sizes(obj).map(Some)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -111,16 +116,20 @@ fn to_i64(indices: Vec<usize>) -> Vec<i64> {
 /// lower index. Returns `int64` indices into the vision sequence, ascending
 /// (`order="position"`) or by descending score (`order="score"`). NaN scores raise.
 #[pyfunction]
-#[pyo3(signature = (scores, ratio, views = None, split = None, rounding = "official", order = "position"))]
+#[pyo3(
+    signature = (scores, ratio, views = None, split = None, rounding = String::from("official"), order = String::from("position")),
+    text_signature = "(scores, ratio, views=None, split=None, rounding='official', order='position')"
+)]
 pub fn select<'py>(
     py: Python<'py>,
     scores: &Bound<'py, PyAny>,
-    ratio: f64,
+    #[pyo3(from_py_with = args::ratio)] ratio: f64,
     views: Option<&Bound<'py, PyAny>>,
     split: Option<&Bound<'py, PyAny>>,
-    rounding: &str,
-    order: &str,
+    #[pyo3(from_py_with = args::rounding)] rounding: String,
+    #[pyo3(from_py_with = args::order)] order: String,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let (rounding, order) = (rounding.as_str(), order.as_str());
     let array = convert::f32_array(scores, "scores")?;
     let &[len] = array.shape() else {
         return Err(errors::shape(
@@ -139,18 +148,22 @@ pub fn select<'py>(
 /// with `batch_mean=True`, one selection from the scores averaged over the batch (the
 /// reference's behaviour) repeated for every sample. Returns `int64` `(B, k)`.
 #[pyfunction]
-#[pyo3(signature = (scores, ratio, views = None, split = None, rounding = "official", order = "position", batch_mean = false))]
+#[pyo3(
+    signature = (scores, ratio, views = None, split = None, rounding = String::from("official"), order = String::from("position"), batch_mean = false),
+    text_signature = "(scores, ratio, views=None, split=None, rounding='official', order='position', batch_mean=False)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn select_batch<'py>(
     py: Python<'py>,
     scores: &Bound<'py, PyAny>,
-    ratio: f64,
+    #[pyo3(from_py_with = args::ratio)] ratio: f64,
     views: Option<&Bound<'py, PyAny>>,
     split: Option<&Bound<'py, PyAny>>,
-    rounding: &str,
-    order: &str,
-    batch_mean: bool,
+    #[pyo3(from_py_with = args::rounding)] rounding: String,
+    #[pyo3(from_py_with = args::order)] order: String,
+    #[pyo3(from_py_with = args::batch_mean)] batch_mean: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let (rounding, order) = (rounding.as_str(), order.as_str());
     let array = convert::f32_array(scores, "scores")?;
     let &[batch, len] = array.shape() else {
         return Err(errors::shape(
@@ -182,12 +195,19 @@ pub fn select_batch<'py>(
 /// The total number of tokens to keep of `length` (SPEC §6): `max(1, round(ratio·length))`
 /// with round-half-to-even (`"official"`), or `⌊ratio·length⌋` (`"paper"`).
 #[pyfunction]
-#[pyo3(signature = (ratio, length, rounding = "official"))]
-pub fn keep_count(ratio: f64, length: usize, rounding: &str) -> PyResult<usize> {
+#[pyo3(
+    signature = (ratio, length, rounding = String::from("official")),
+    text_signature = "(ratio, length, rounding='official')"
+)]
+pub fn keep_count(
+    #[pyo3(from_py_with = args::ratio)] ratio: f64,
+    #[pyo3(from_py_with = args::length)] length: usize,
+    #[pyo3(from_py_with = args::rounding)] rounding: String,
+) -> PyResult<usize> {
     core(core_select::keep_count(
         ratio,
         length,
-        self::rounding(rounding)?,
+        self::rounding(&rounding)?,
     ))
 }
 
@@ -196,18 +216,21 @@ pub fn keep_count(ratio: f64, length: usize, rounding: &str) -> PyResult<usize> 
 /// weight, then clipped to the view sizes; paper: `⌊p_c·k⌋`. They depend on shapes only,
 /// so they can be computed once and reused (as `adp.torch` does).
 #[pyfunction]
-#[pyo3(signature = (k, views, split = None, rounding = "official"))]
+#[pyo3(
+    signature = (k, views, split = None, rounding = String::from("official")),
+    text_signature = "(k, views, split=None, rounding='official')"
+)]
 pub fn view_quotas(
-    k: usize,
-    views: Vec<usize>,
+    #[pyo3(from_py_with = args::k)] k: usize,
+    #[pyo3(from_py_with = args::view_sizes)] views: Vec<usize>,
     split: Option<&Bound<'_, PyAny>>,
-    rounding: &str,
+    #[pyo3(from_py_with = args::rounding)] rounding: String,
 ) -> PyResult<Vec<usize>> {
     let split = self::split(split)?;
     core(core_select::view_quotas(
         k,
         &views,
         split.as_deref(),
-        self::rounding(rounding)?,
+        self::rounding(&rounding)?,
     ))
 }

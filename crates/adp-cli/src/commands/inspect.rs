@@ -15,6 +15,9 @@ use crate::replay::Integrity;
 /// Runs the command.
 pub fn run(args: &InspectArgs) -> Result<Outcome> {
     let options = read_options(&args.topics)?;
+    if let Ok(file) = std::fs::File::open(&args.file) {
+        crate::commands::refuse_directory(&args.file, &file)?;
+    }
     let report = adp_log::inspect(&args.file, &options)
         .with_context(|| format!("cannot inspect {}", args.file.display()))?;
     if let Some(Ending::EndedEarly(e)) = &report.ending {

@@ -8,6 +8,15 @@ use anyhow::{Result, bail};
 
 use crate::cli::TopicArgs;
 
+/// A directory opens like a file on Unix and fails only when read, which the reader
+/// would report as a damaged log (exit 3); it is bad input (exit 2).
+pub fn refuse_directory(path: &std::path::Path, file: &std::fs::File) -> Result<()> {
+    if file.metadata().is_ok_and(|m| m.is_dir()) {
+        bail!("{}: is a directory, not an MCAP log", path.display());
+    }
+    Ok(())
+}
+
 /// The reader's options from the topic flags.
 pub fn read_options(topics: &TopicArgs) -> Result<ReadOptions> {
     let mut options = ReadOptions {

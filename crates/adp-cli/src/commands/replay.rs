@@ -19,6 +19,7 @@ use crate::cost::{self, Estimate};
 use crate::engine::Record;
 use crate::episode::{self, Report, outcome};
 use crate::outcome::Outcome;
+use crate::output::{self, Named, Pending};
 use crate::render::csv::{self, Csv};
 use crate::render::jsonl::JsonLines;
 use crate::render::summary::{self, FileRow};
@@ -208,14 +209,29 @@ const BAR_BYTES: u64 = 64 << 20;
 /// Runs the command.
 pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     let plan = plan(args)?;
-    if let Some(report) = &args.report {
-        if args.files.iter().any(|f| same_file(f, report)) {
-            bail!(
-                "--report {} would overwrite an input: choose another file",
-                report.display()
-            );
-        }
+    let mut inputs: Vec<Named<'_>> = args
+        .files
+        .iter()
+        .map(|path| Named {
+            flag: "input",
+            path,
+        })
+        .collect();
+    if let Some(config) = &args.config {
+        inputs.push(Named {
+            flag: "--config",
+            path: config,
+        });
     }
+    let outputs: Vec<Named<'_>> = [
+        ("--write", &args.write),
+        ("--plot", &args.plot),
+        ("--report", &args.report),
+    ]
+    .into_iter()
+    .filter_map(|(flag, p)| p.as_deref().map(|path| Named { flag, path }))
+    .collect();
+    output::check(&inputs, &outputs)?;
     if args.files.len() > 1 {
         if args.plot.is_some() || args.write.is_some() {
             bail!(
@@ -229,14 +245,6 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
 }
 
 fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
-    if let Some(out) = &args.write {
-        if same_file(path, out) {
-            bail!(
-                "--write {} would overwrite the input: choose another file",
-                out.display()
-            );
-        }
-    }
     let label = path.display().to_string();
     let stdout = std::io::stdout().lock();
     let mut out = BufWriter::with_capacity(1 << 16, stdout);
@@ -286,8 +294,7 @@ fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
     out.flush()?;
     eprint!("{}", diagnostics(&label, &report));
     if let (Some(path_svg), Some(p)) = (&args.plot, &plot) {
-        std::fs::write(path_svg, svg::render(p))
-            .with_context(|| format!("cannot write {}", path_svg.display()))?;
+        output::write(path_svg, svg::render(p).as_bytes())?;
         eprintln!("wrote {}", path_svg.display());
     }
     if let (Some(out_path), Some(c)) = (&args.write, collect) {
@@ -301,34 +308,24 @@ fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
 
 /// Writes `--report FILE`: one JSON object per input file, in the order given.
 fn write_reports(path: &Path, reports: &[Report]) -> Result<()> {
-    let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut out = BufWriter::new(file);
+    let mut pending = Pending::create(path)?;
     for r in reports {
-        serde_json::to_writer(&mut out, r)?;
-        out.write_all(b"\n")?;
+        serde_json::to_writer(pending.writer(), r)?;
+        pending.writer().write_all(b"\n")?;
     }
-    out.flush()
-        .with_context(|| format!("cannot write {}", path.display()))
-}
-
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    }
+    pending.commit()
 }
 
 fn write_copy(input: &Path, output: &Path, decisions: Vec<DecisionEvent>) -> Result<()> {
     let reader = File::open(input).with_context(|| format!("cannot open {}", input.display()))?;
-    let file =
-        File::create(output).with_context(|| format!("cannot create {}", output.display()))?;
-    let (_, report) = adp_log::copy_with_decisions(
-        reader,
-        BufWriter::new(file),
-        decisions,
-        &CopyOptions::default(),
-    )
-    .with_context(|| format!("cannot write {}", output.display()))?;
+    let mut pending = Pending::create(output)?;
+    let Some(file) = pending.take() else {
+        bail!("cannot write {}", output.display());
+    };
+    let (file, report) =
+        adp_log::copy_with_decisions(reader, file, decisions, &CopyOptions::default())
+            .with_context(|| format!("cannot write {}", output.display()))?;
+    pending.commit_with(Some(file))?;
     eprintln!(
         "wrote {}: {} messages copied, {} replayed decisions on {}",
         output.display(),

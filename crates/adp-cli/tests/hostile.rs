@@ -1,0 +1,287 @@
+//! `adp-cli` against a hostile user: outputs that would destroy an input, unreadable
+//! configs and folders given as logs, and generated argument lists and files.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn log_file(dir: &TempDir, name: &str) -> std::path::PathBuf {
+    let e = episode(12, 10, 8);
+    dir.file(name, &json_log(&e, &JsonLog::default()))
+}
+
+fn bytes(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap()
+}
+
+#[test]
+fn plot_onto_the_input_is_refused_and_the_log_survives() {
+    let dir = TempDir::new("plot-input");
+    let log = log_file(&dir, "in.mcap");
+    let before = bytes(&log);
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--plot",
+        log.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("same file"), "{}", r.stderr);
+    assert_eq!(bytes(&log), before, "the log is untouched");
+}
+
+#[test]
+fn write_onto_a_hard_link_of_the_input_is_refused() {
+    let dir = TempDir::new("write-link");
+    let log = log_file(&dir, "in.mcap");
+    let before = bytes(&log);
+    let link = dir.path("h.mcap");
+    std::fs::hard_link(&log, &link).unwrap();
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--write",
+        link.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("same file"), "{}", r.stderr);
+    assert_eq!(bytes(&log), before, "the shared inode is untouched");
+    #[cfg(unix)]
+    {
+        let sym = dir.path("s.mcap");
+        std::os::unix::fs::symlink(&log, &sym).unwrap();
+        let r = run([
+            "replay",
+            log.to_str().unwrap(),
+            "--plot",
+            sym.to_str().unwrap(),
+        ]);
+        assert_eq!(r.code, 2, "{}", r.stderr);
+        assert_eq!(bytes(&log), before);
+    }
+}
+
+#[test]
+fn the_same_output_twice_is_refused() {
+    let dir = TempDir::new("twice");
+    let log = log_file(&dir, "in.mcap");
+    let out = dir.path("x");
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--write",
+        out.to_str().unwrap(),
+        "--plot",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("same file"), "{}", r.stderr);
+    assert!(!out.exists(), "nothing was written");
+}
+
+#[test]
+fn an_output_onto_the_config_is_refused() {
+    let dir = TempDir::new("config-out");
+    let log = log_file(&dir, "in.mcap");
+    let config = dir.file("gate.toml", b"preset = \"official\"\n");
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--config",
+        config.to_str().unwrap(),
+        "--plot",
+        config.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert_eq!(bytes(&config), b"preset = \"official\"\n");
+}
+
+#[test]
+fn outputs_are_written_whole_through_a_temporary_file() {
+    let dir = TempDir::new("outputs");
+    let log = log_file(&dir, "in.mcap");
+    let svg = dir.path("fig.svg");
+    let copy = dir.path("copy.mcap");
+    std::fs::write(&svg, b"old figure").unwrap();
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--plot",
+        svg.to_str().unwrap(),
+        "--write",
+        copy.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(bytes(&svg).starts_with(b"<svg"), "replaced whole");
+    let again = run(["replay", copy.to_str().unwrap()]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    let names: Vec<String> = std::fs::read_dir(&dir.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().all(|n| !n.ends_with(".tmp")),
+        "no temporary file left: {names:?}"
+    );
+    // A run that fails (an unreadable log) writes nothing.
+    let bad = dir.file("bad.mcap", b"not a log");
+    let out = dir.path("never.svg");
+    let r = run([
+        "replay",
+        bad.to_str().unwrap(),
+        "--plot",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(!out.exists());
+}
+
+#[test]
+fn inspect_of_a_folder_is_bad_input() {
+    let dir = TempDir::new("inspect-dir");
+    let r = run(["inspect", dir.0.to_str().unwrap()]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("directory"), "{}", r.stderr);
+    let r = run(["replay", dir.0.to_str().unwrap()]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+}
+
+#[test]
+fn a_config_from_dev_zero_is_refused_promptly() {
+    let dir = TempDir::new("dev-zero");
+    let log = log_file(&dir, "in.mcap");
+    let start = Instant::now();
+    let r = run(["replay", log.to_str().unwrap(), "--config", "/dev/zero"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("larger than"), "{}", r.stderr);
+    assert!(start.elapsed() < Duration::from_secs(20));
+}
+
+/// Seeded generator of hostile command lines.
+struct Gen(Rng);
+
+impl Gen {
+    fn pick<'a>(&mut self, items: &[&'a str]) -> &'a str {
+        let i = ((self.0.next() + 1.0) / 2.0 * items.len() as f64) as usize;
+        items[i.min(items.len() - 1)]
+    }
+    fn chance(&mut self, p: f64) -> bool {
+        (self.0.next() + 1.0) / 2.0 < p
+    }
+}
+
+/// The property over generated command lines: every run exits 0, 1, 2 or 3 (never a
+/// panic, an abort or a hang: `run` checks), and no input file changes.
+#[test]
+fn generated_command_lines_exit_with_a_documented_code_and_keep_inputs() {
+    let dir = TempDir::new("generated");
+    let log = log_file(&dir, "in.mcap");
+    let mut damaged = bytes(&log);
+    let cut = damaged.len() * 2 / 3;
+    damaged.truncate(cut);
+    let damaged = dir.file("cut.mcap", &damaged);
+    let garbage = dir.file(
+        "garbage.mcap",
+        &[0x89, b'M', b'C', b'A', b'P', 0x30, 0, 1, 2],
+    );
+    let config = dir.file("gate.json", br#"{"preset": "paper", "cold_start": 1}"#);
+    let dup = dir.file("dup.json", br#"{"cold_start": 1, "cold_start": 2}"#);
+    let nan = dir.file("nan.toml", b"min_step = nan\n");
+    let inputs = [&log, &damaged, &garbage, &config, &dup, &nan];
+    let sums: Vec<Vec<u8>> = inputs.iter().map(|p| bytes(p)).collect();
+    let files = [
+        log.to_str().unwrap(),
+        damaged.to_str().unwrap(),
+        garbage.to_str().unwrap(),
+        dir.0.to_str().unwrap(),
+        "/dev/null",
+        "/nonexistent/x.mcap",
+    ];
+    let configs = [
+        config.to_str().unwrap(),
+        dup.to_str().unwrap(),
+        nan.to_str().unwrap(),
+        log.to_str().unwrap(),
+        "/dev/zero",
+    ];
+    let values = [
+        "0",
+        "-1",
+        "nan",
+        "inf",
+        "1e999",
+        "18446744073709551616",
+        "",
+        "x",
+        "0.5",
+        "8",
+    ];
+    let fields = [
+        "pose=nope",
+        "actions=data",
+        "pose=",
+        "=x",
+        "pose=a[",
+        "velocity=x",
+    ];
+    let fresh = dir.path("out.new");
+    let outputs = [
+        log.to_str().unwrap(),
+        config.to_str().unwrap(),
+        dir.0.to_str().unwrap(),
+        fresh.to_str().unwrap(),
+    ];
+    let mut g = Gen(Rng::new(77));
+    for case in 0..120 {
+        let mut args: Vec<String> = vec![g.pick(&["replay", "replay", "inspect"]).into()];
+        args.push(g.pick(&files).into());
+        let inspect = args[0] == "inspect";
+        if !inspect {
+            if g.chance(0.3) {
+                args.extend(["--config".into(), g.pick(&configs).into()]);
+            } else if g.chance(0.3) {
+                args.extend(["--preset".into(), g.pick(&["paper", "nope", ""]).into()]);
+            }
+            for flag in ["--omega", "--ratio", "--tolerance", "--jobs"] {
+                if g.chance(0.2) {
+                    args.extend([flag.into(), g.pick(&values).into()]);
+                }
+            }
+            if g.chance(0.3) {
+                args.push(g.pick(&["--json", "--csv", "--no-audit"]).into());
+            }
+            if g.chance(0.3) {
+                args.extend([
+                    "--mode".into(),
+                    g.pick(&["observed", "commanded", "x"]).into(),
+                ]);
+            }
+            if g.chance(0.2) {
+                let out = g.pick(&outputs);
+                args.extend([g.pick(&["--plot", "--write"]).into(), out.into()]);
+            }
+        }
+        if g.chance(0.3) {
+            args.extend(["--field".into(), g.pick(&fields).into()]);
+        }
+        let r = run(&args);
+        assert!(
+            [0, 1, 2, 3].contains(&r.code),
+            "case {case}: {args:?} exited {}: {}",
+            r.code,
+            r.stderr
+        );
+        for (p, before) in inputs.iter().zip(&sums) {
+            assert_eq!(
+                &bytes(p),
+                before,
+                "case {case}: {args:?} changed {}",
+                p.display()
+            );
+        }
+    }
+}
