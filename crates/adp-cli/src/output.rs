@@ -83,8 +83,8 @@ pub fn check(inputs: &[Named<'_>], outputs: &[Named<'_>]) -> Result<()> {
         if let Some(id) = &id {
             if let Some((input, _)) = ids.iter().find(|(_, i)| i == id) {
                 bail!(
-                    "{} {} is the {} {} (the same file): it would be overwritten; choose \
-                     another path",
+                    "{} {} is the {} {} (the same file): writing it would overwrite the \
+                     input; choose another path",
                     out.flag,
                     out.path.display(),
                     input.flag,

@@ -285,3 +285,44 @@ fn generated_command_lines_exit_with_a_documented_code_and_keep_inputs() {
         }
     }
 }
+
+/// Item 7 of the hardening round: a lockstep log (what `EpisodeLogger` writes) whose
+/// window n − 1 ends on a NaN pose. At run time the gate carries no start pose into the
+/// final window and still closes it after its ω poses; replay must close it too, and
+/// the audit agree.
+#[test]
+fn a_nan_last_pose_before_the_final_window_is_no_false_alarm() {
+    let omega = 4;
+    let windows = 6;
+    let mut gate = adp_core::Gate::preset("official").unwrap();
+    let mut w = adp_log::EpisodeWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+    let mut t = 1_000u64;
+    let mut x = 0.0;
+    w.write_pose(t, [x, 0.0, 0.0], None).unwrap();
+    gate.observe([x, 0.0, 0.0], None).unwrap();
+    for i in 0..windows {
+        t += 10;
+        let speed = if i % 2 == 0 { 0.02 } else { 0.005 };
+        w.write_chunk(t, &vec![[speed, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; omega])
+            .unwrap();
+        for k in 0..omega {
+            t += 10;
+            x += speed;
+            let p = if i == windows - 2 && k == omega - 1 {
+                [f64::NAN, 0.0, 0.0]
+            } else {
+                [x, 0.0, 0.0]
+            };
+            w.write_pose(t, p, None).unwrap();
+            gate.observe(p, None).unwrap();
+        }
+        let d = gate.close_window();
+        t += 1;
+        w.write_decision(t, &logged(&d)).unwrap();
+    }
+    let dir = TempDir::new("nan-last-pose");
+    let log = dir.file("ep.mcap", &w.finish().unwrap().into_inner());
+    let r = run(["replay", log.to_str().unwrap(), "--json"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert_eq!(json_lines(&r.stdout).len(), windows, "{}", r.stdout);
+}
