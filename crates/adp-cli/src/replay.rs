@@ -363,12 +363,14 @@ fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
                 true,
                 "the config's source; the log has no action chunks",
             ),
-            MotionSource::Observed if seen.chunks => plan(
+            // Poses the user pointed at (--field pose=…, --pose-topic) that never
+            // decoded are an error, not a silent switch to commanded mode.
+            MotionSource::Observed if seen.chunks && !named_poses(setup) => plan(
                 MotionSource::Commanded,
                 false,
                 "the log has no poses for the config's source (observed)",
             ),
-            MotionSource::Commanded if seen.poses => plan(
+            MotionSource::Commanded if seen.poses && !named_actions(setup) => plan(
                 MotionSource::Observed,
                 true,
                 "the log has no action chunks for the config's source (commanded)",
@@ -378,12 +380,58 @@ fn decide(setup: &Setup, seen: Seen, at_end: bool) -> Option<Plan> {
     }
 }
 
+/// Whether the user named where the poses are (`--field pose=…`, `--pose-topic`).
+fn named_poses(setup: &Setup) -> bool {
+    setup.read.pose_field.is_some() || setup.read.pose_topic.is_some()
+}
+
+/// Whether the user named where the action chunks are.
+fn named_actions(setup: &Setup) -> bool {
+    setup.read.actions_field.is_some() || setup.read.actions_topic.is_some()
+}
+
+/// The first decoding error on the channel read for poses (or actions), for messages.
+fn first_decode_error(reader: &EventReader<Box<dyn Read + Send>>, poses: bool) -> String {
+    let report = reader.report();
+    let role = if poses { Role::Poses } else { Role::Actions };
+    report
+        .channels
+        .iter()
+        .filter(|c| c.errors > 0 && c.usage == adp_log::ChannelUse::Used(role))
+        .find_map(|c| {
+            c.first_error.as_ref().map(|e| {
+                format!(
+                    ": {} of {} messages on {} could not be decoded ({})",
+                    c.errors,
+                    c.messages,
+                    c.topic,
+                    adp_core::error::brief(e)
+                )
+            })
+        })
+        .unwrap_or_default()
+}
+
 /// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`.
 fn nothing_to_replay(
     reader: &EventReader<Box<dyn Read + Send>>,
     setup: &Setup,
     seen: Seen,
 ) -> anyhow::Error {
+    if setup.mode.is_none() && seen.chunks && !seen.poses && named_poses(setup) {
+        return anyhow!(
+            "no pose decoded where --field/--pose-topic point{}; give the right path, or \
+             --mode commanded to replay the action chunks",
+            first_decode_error(reader, true)
+        );
+    }
+    if setup.mode.is_none() && seen.poses && !seen.chunks && named_actions(setup) {
+        return anyhow!(
+            "no action chunk decoded where --field/--actions-topic point{}; give the right \
+             path, or --mode observed to replay the poses",
+            first_decode_error(reader, false)
+        );
+    }
     if setup.mode == Some(MotionSource::Observed) && seen.chunks && !seen.poses {
         return anyhow!(
             "nothing to replay in observed mode (--mode observed): the log has action chunks but no poses"

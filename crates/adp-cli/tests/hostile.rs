@@ -326,3 +326,24 @@ fn a_nan_last_pose_before_the_final_window_is_no_false_alarm() {
     assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
     assert_eq!(json_lines(&r.stdout).len(), windows, "{}", r.stdout);
 }
+
+/// `--field pose=nope` names poses that never decode: an error saying so, not a silent
+/// switch to commanded mode.
+#[test]
+fn a_named_pose_field_that_never_decodes_is_an_error() {
+    let dir = TempDir::new("field-nope");
+    let log = log_file(&dir, "in.mcap");
+    let r = run(["replay", log.to_str().unwrap(), "--field", "pose=nope"]);
+    assert_eq!(r.code, 2, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("no pose decoded"), "{}", r.stderr);
+    // Asking for commanded mode replays the chunks.
+    let r = run([
+        "replay",
+        log.to_str().unwrap(),
+        "--field",
+        "pose=nope",
+        "--mode",
+        "commanded",
+    ]);
+    assert!([0, 1].contains(&r.code), "{}", r.stderr);
+}
