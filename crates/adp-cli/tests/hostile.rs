@@ -318,7 +318,8 @@ fn a_nan_last_pose_before_the_final_window_is_no_false_alarm() {
         }
         let d = gate.close_window();
         t += 1;
-        w.write_decision(t, &logged(&d)).unwrap();
+        w.write_decision(t, &adp_log::LoggedDecision::from(&d))
+            .unwrap();
     }
     let dir = TempDir::new("nan-last-pose");
     let log = dir.file("ep.mcap", &w.finish().unwrap().into_inner());
