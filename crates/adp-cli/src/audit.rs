@@ -283,6 +283,37 @@ impl<T> Pending<T> {
     }
 }
 
+/// The set of windows logged so far: one bit each up to [`Seen::DENSE`] windows, and a
+/// sorted set beyond. A window number comes from the log, so its size must not decide
+/// the memory: the bitmap grows only as far as real episodes reach (2 MiB at most), and
+/// each larger number costs one entry, as any other message does.
+#[derive(Debug, Clone, Default)]
+struct Seen {
+    bits: Vec<u64>,
+    sparse: std::collections::BTreeSet<u64>,
+}
+
+impl Seen {
+    /// Windows kept as bits: 2²⁴ (16.7 M windows, about 13 days of 8-step chunks at 15 Hz).
+    const DENSE: u64 = 1 << 24;
+
+    /// Adds a window; false when it was already there.
+    fn insert(&mut self, window: u64) -> bool {
+        if window >= Self::DENSE {
+            return self.sparse.insert(window);
+        }
+        // Below DENSE, so the index fits any usize of 32 bits or more.
+        let i = (window / 64) as usize;
+        if i >= self.bits.len() {
+            self.bits.resize(i + 1, 0);
+        }
+        let bit = 1u64 << (window % 64);
+        let fresh = self.bits[i] & bit == 0;
+        self.bits[i] |= bit;
+        fresh
+    }
+}
+
 /// A streaming audit (see the [module docs](self)).
 #[derive(Debug, Clone, Default)]
 pub struct Audit {
@@ -291,8 +322,8 @@ pub struct Audit {
     logged: Pending<Logged>,
     /// Unmatched replayed decisions, by window.
     replayed: Pending<Replayed>,
-    /// Windows logged so far, one bit each.
-    seen_logged: Vec<u64>,
+    /// Windows logged so far (see [`Seen`]).
+    seen_logged: Seen,
     max_logged: u64,
     max_replayed: u64,
     initial: Option<adp_core::State>,
@@ -385,16 +416,7 @@ impl Audit {
 
     /// Marks a window as logged; false when it already was.
     fn mark_seen(&mut self, window: u64) -> bool {
-        let Ok(i) = usize::try_from(window / 64) else {
-            return true;
-        };
-        if i >= self.seen_logged.len() {
-            self.seen_logged.resize(i + 1, 0);
-        }
-        let bit = 1u64 << (window % 64);
-        let fresh = self.seen_logged[i] & bit == 0;
-        self.seen_logged[i] |= bit;
-        fresh
+        self.seen_logged.insert(window)
     }
 
     fn compare(&mut self, l: Logged, r: Replayed) {
@@ -492,6 +514,23 @@ mod tests {
         let r = a.finish(false);
         assert!(r.agrees(), "{r:?}");
         assert_eq!((r.compared, r.unlogged_tail), (0, n));
+    }
+
+    #[test]
+    fn huge_window_numbers_cost_an_entry_not_their_size() {
+        let mut a = Audit::new(Tolerance::default());
+        for w in [2, 3, 1 << 33, 1 << 40, u64::MAX] {
+            a.logged(logged(w, State::Full, Reason::Below, Some(0.1)));
+        }
+        // The bitmap reaches window 3 only; the three huge numbers are entries.
+        assert_eq!(a.seen_logged.bits.len(), 1);
+        assert_eq!(a.seen_logged.sparse.len(), 3);
+        // Repeats are still caught on both sides of the dense bound.
+        assert!(!a.mark_seen(3));
+        assert!(!a.mark_seen(1 << 40));
+        assert!(a.mark_seen(Seen::DENSE - 1));
+        assert!(a.mark_seen(Seen::DENSE));
+        assert!(!a.mark_seen(Seen::DENSE));
     }
 
     #[test]

@@ -348,3 +348,47 @@ fn a_named_pose_field_that_never_decodes_is_an_error() {
     ]);
     assert!([0, 1].contains(&r.code), "{}", r.stderr);
 }
+
+/// A logged decision's window number comes from the file: `2^33` or `2^40` must cost one
+/// entry of the audit, not memory of its size (it once took 1 GB, or aborted).
+#[test]
+fn a_huge_logged_window_number_is_audited_in_bounded_memory() {
+    for window in [1u64 << 33, 1 << 40, u64::MAX] {
+        let mut gate = adp_core::Gate::preset("official").unwrap();
+        let mut w = adp_log::EpisodeWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        let mut t = 1_000u64;
+        w.write_pose(t, [0.0, 0.0, 0.0], None).unwrap();
+        gate.observe([0.0, 0.0, 0.0], None).unwrap();
+        for i in 0..4u32 {
+            t += 10;
+            w.write_chunk(t, &[[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 2])
+                .unwrap();
+            for k in 1..=2u32 {
+                t += 10;
+                let p = [0.01 * f64::from(2 * i + k), 0.0, 0.0];
+                w.write_pose(t, p, None).unwrap();
+                gate.observe(p, None).unwrap();
+            }
+            let mut d = adp_log::LoggedDecision::from(&gate.close_window());
+            if i == 3 {
+                d.window = window;
+                d.closed_window = window - 1;
+            }
+            t += 1;
+            w.write_decision(t, &d).unwrap();
+        }
+        let dir = TempDir::new("huge-window");
+        let log = dir.file("ep.mcap", &w.finish().unwrap().into_inner());
+        let started = Instant::now();
+        let r = run(["replay", log.to_str().unwrap(), "--json"]);
+        // Window 5 was replayed but logged under another number: a mismatch, reported.
+        assert_eq!(r.code, 1, "window {window}: {}\n{}", r.stdout, r.stderr);
+        assert!(
+            r.stderr.contains(&window.to_string()) || r.stdout.contains(&window.to_string()),
+            "window {window} is named: {}\n{}",
+            r.stdout,
+            r.stderr
+        );
+        assert!(started.elapsed() < Duration::from_secs(30));
+    }
+}
