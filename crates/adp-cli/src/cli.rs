@@ -14,8 +14,11 @@ Exit codes:
   1  the audit found a mismatch between logged and replayed decisions
   2  bad usage or bad input: unreadable file, not an MCAP log, nothing replayable
      (no action chunks or poses, or no window closed), bad config
-  3  the file is damaged (cut, unfinished, or with damaged chunks): what was intact
-     was replayed and printed, and stderr says where the data ended
+  3  the file is damaged (cut, unfinished, or with damaged chunks), or messages the
+     windows depend on could not be decoded (an action chunk, replayed as an
+     invalid_input window; a pose in observed mode): what was intact was replayed and
+     printed, and stderr says where the data ended and what was skipped, by cause
+     (with --strict, the first undecodable message stops the replay: exit 2)
 With several files the most serious outcome wins: 2, then 1, then 3, then 0.";
 
 /// Replay and audit ADP gate decisions from MCAP robot logs.
@@ -111,6 +114,11 @@ pub struct ReplayArgs {
     /// Do not audit the decisions the log holds.
     #[arg(long)]
     pub no_audit: bool,
+    /// Stop at the first message of a used channel that cannot be decoded (exit 2),
+    /// instead of replaying it as an invalid window (a chunk) or skipping it (a pose or a
+    /// decision) and exiting 3.
+    #[arg(long)]
+    pub strict: bool,
     /// Write one JSON object per input file to FILE (JSON Lines): windows, γ, the FLOPs
     /// estimate, the audit's verdict and first divergence, how the file ended and what was
     /// skipped; a file that could not be replayed gets a row with its error.

@@ -91,6 +91,9 @@ struct Feed {
     tally: Tally,
     /// The decision the latest input caused (at most one per input).
     record: Option<Record>,
+    /// Whether the open window's chunk could not be read (no actions): it closes as
+    /// invalid input.
+    invalid: bool,
 }
 
 impl Engine {
@@ -108,6 +111,7 @@ impl Engine {
                 mode,
                 tally: Tally::default(),
                 record: None,
+                invalid: false,
             },
         }
     }
@@ -174,6 +178,7 @@ impl WindowSink for Feed {
         // The window runs in the state the gate holds now.
         self.tally.windows_run += 1;
         self.tally.pruned_run += u64::from(self.gate.state().is_pruned());
+        self.invalid = w.actions.is_some_and(<[_]>::is_empty);
         if self.observed() {
             // A later window's start pose is the previous one's last: the gate carries it.
             if let (true, Some(start)) = (w.fresh_start, &w.start) {
@@ -183,7 +188,8 @@ impl WindowSink for Feed {
         }
         let actions = w.actions.unwrap_or_default();
         let decision = if actions.is_empty() {
-            // An empty chunk is bad data, not a programming error: fail safe.
+            // An empty chunk (one the reader could not decode) is bad data, not a
+            // programming error: fail safe.
             self.gate.decide(None)
         } else {
             self.gate
@@ -207,7 +213,11 @@ impl WindowSink for Feed {
 
     fn end(&mut self, end: &WindowEnd) -> Result<()> {
         if self.observed() && end.closed {
-            let decision = self.gate.close_window();
+            let decision = if self.invalid {
+                self.gate.close_window_invalid()
+            } else {
+                self.gate.close_window()
+            };
             self.tally_decision(&decision);
             self.record = Some(Record {
                 log_time: end.log_time,

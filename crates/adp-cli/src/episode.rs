@@ -119,8 +119,11 @@ pub struct Skipped {
     pub at: String,
     /// How many (records, or messages).
     pub count: u64,
-    /// Why (for messages: the first one's error).
+    /// Why (for messages: the decoder's error; one row per channel and cause).
     pub why: String,
+    /// For undecodable messages: the log time of the first, ns.
+    #[serde(default)]
+    pub first_log_time: Option<u64>,
 }
 
 /// One mismatch of the audit.
@@ -175,7 +178,7 @@ pub struct Report {
 /// The outcome of one file's report (the exit code `adp-cli replay` gives it).
 pub fn outcome(report: &FileReport) -> Outcome {
     let mut o = Outcome::Success;
-    if report.integrity.is_damaged() {
+    if report.integrity.is_damaged() || report.undecodable_in_windows() > 0 {
         o = o.worst(Outcome::Damaged);
     }
     if report.audit.as_ref().is_some_and(|a| !a.agrees()) {
@@ -202,14 +205,16 @@ fn skipped(read: &ReadReport) -> Vec<Skipped> {
             at: format!("byte {}", d.offset),
             count: 1,
             why: d.reason.clone(),
+            first_log_time: None,
         })
         .collect();
-    for c in read.channels.iter().filter(|c| c.errors > 0) {
+    for u in &read.undecodable {
         out.push(Skipped {
             kind: "undecodable".into(),
-            at: c.topic.clone(),
-            count: c.errors,
-            why: c.first_error.clone().unwrap_or_default(),
+            at: u.topic.clone(),
+            count: u.count,
+            why: u.cause.clone(),
+            first_log_time: Some(u.first_log_time),
         });
     }
     out

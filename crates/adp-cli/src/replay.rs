@@ -122,6 +122,8 @@ pub struct Setup {
     pub audit: bool,
     /// δ tolerance of the audit.
     pub tolerance: Tolerance,
+    /// Stop (an error) at the first message of a used channel that cannot be decoded.
+    pub strict: bool,
 }
 
 impl Setup {
@@ -135,6 +137,7 @@ impl Setup {
             read: ReadOptions::default(),
             audit: true,
             tolerance: Tolerance::default(),
+            strict: false,
         })
     }
 
@@ -280,6 +283,25 @@ pub struct FileReport {
     pub config_hint: Option<String>,
 }
 
+impl FileReport {
+    /// Undecodable messages the windows depend on: action chunks (each replayed as an
+    /// `invalid_input` window) when windows are cut by chunks, poses (steps missing from
+    /// their window) in observed mode. Undecodable decisions only leave the audit a window
+    /// short, and are not counted here.
+    pub fn undecodable_in_windows(&self) -> u64 {
+        self.read
+            .undecodable
+            .iter()
+            .filter(|u| match u.role {
+                Role::Actions => self.poses_only.is_none(),
+                Role::Poses => self.mode == MotionSource::Observed,
+                Role::Decisions => false,
+            })
+            .map(|u| u.count)
+            .sum()
+    }
+}
+
 /// A hint when the log's metadata names a gate other than the replay's.
 fn config_hint(read: &ReadReport, gate: &GateConfig) -> Option<String> {
     let meta = read.metadata.as_ref()?;
@@ -412,6 +434,23 @@ fn first_decode_error(reader: &EventReader<Box<dyn Read + Send>>, poses: bool) -
         .unwrap_or_default()
 }
 
+/// With [`Setup::strict`]: an error at the first undecodable message read so far.
+fn check_strict(reader: &EventReader<Box<dyn Read + Send>>, setup: &Setup) -> Result<()> {
+    if !setup.strict || reader.undecodable() == 0 {
+        return Ok(());
+    }
+    match reader.first_undecodable() {
+        Some(u) => bail!(
+            "--strict: a message on {} ({}) at log time {} ns could not be decoded: {}",
+            u.topic,
+            u.role,
+            u.first_log_time,
+            adp_core::error::brief(&u.cause)
+        ),
+        None => bail!("--strict: a message could not be decoded"),
+    }
+}
+
 /// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`.
 fn nothing_to_replay(
     reader: &EventReader<Box<dyn Read + Send>>,
@@ -480,9 +519,11 @@ pub fn replay_with_progress(
         }
         if buffer.len() >= LOOKAHEAD {
             // Undecided after many events: learn what the log holds, then start over.
-            for e in reader.by_ref() {
+            while let Some(e) = reader.next() {
+                check_strict(&reader, setup)?;
                 seen.add(&e);
             }
+            check_strict(&reader, setup)?;
             plan = decide(setup, seen, true);
             let Some(p) = plan else {
                 return Err(nothing_to_replay(&reader, setup, seen));
@@ -495,7 +536,9 @@ pub fn replay_with_progress(
             buffer.clear();
             return run(source, setup, observer, reader, buffer, p);
         }
-        match reader.next() {
+        let next = reader.next();
+        check_strict(&reader, setup)?;
+        match next {
             Some(e) => {
                 seen.add(&e);
                 buffer.push(e);
@@ -591,9 +634,11 @@ fn run(
         handle(e, observer, &mut engine, &mut audit)?;
     }
     drop(buffer);
-    for e in reader.by_ref() {
+    while let Some(e) = reader.next() {
+        check_strict(&reader, setup)?;
         handle(&e, observer, &mut engine, &mut audit)?;
     }
+    check_strict(&reader, setup)?;
     if let Some(r) = engine.finish()? {
         if let Some(a) = audit.as_mut() {
             a.replayed(Replayed::from_decision(r.log_time, &r.decision));
@@ -605,6 +650,24 @@ fn run(
     let read = reader.report();
     let integrity = Integrity::of_report(&read);
     let tally = *engine.counts();
+    if omega.is_none() && tally.chunks > 0 && read.events.chunks == 0 {
+        // Every window would be invalid input: say what is wrong with the chunks.
+        let why = read
+            .undecodable
+            .iter()
+            .filter(|u| u.role == Role::Actions)
+            .map(|u| format!("{} × {}", u.count, adp_core::error::brief(&u.cause)))
+            .collect::<Vec<_>>()
+            .join("; ");
+        let topic = read
+            .channel_for(Role::Actions)
+            .map_or("the actions topic", |c| c.topic.as_str());
+        bail!(
+            "none of the {} action chunks on {topic} could be decoded ({why}); check the \
+             log's chunk format, or point --field actions=PATH / --actions-topic at them",
+            tally.chunks
+        );
+    }
     if tally.decisions == 0 {
         let mut why = match (plan.mode, omega) {
             (MotionSource::Commanded, _) => format!(

@@ -50,7 +50,8 @@ fn engine(events: &[Event], preset: &str, mode: Source, poses_only: Option<usize
 }
 
 /// A gate fed each owned window by hand: the start pose of window 1, then each step
-/// pose; a closed window decides (a later window's start is the gate's carried pose).
+/// pose; a closed window decides (a later window's start is the gate's carried pose). A
+/// chunk with no actions (one the reader could not decode) makes its window invalid input.
 fn by_hand(windows: &[Window], preset: &str) -> Vec<Decision> {
     let mut gate = Gate::preset(preset).unwrap();
     let mut out = Vec::new();
@@ -62,7 +63,10 @@ fn by_hand(windows: &[Window], preset: &str) -> Vec<Decision> {
             gate.observe(p.position, p.orientation).unwrap();
         }
         if w.closed {
-            out.push(gate.close_window());
+            out.push(match &w.actions {
+                Some(a) if a.is_empty() => gate.close_window_invalid(),
+                _ => gate.close_window(),
+            });
         }
     }
     out

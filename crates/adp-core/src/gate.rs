@@ -395,6 +395,14 @@ impl Gate {
         self.finish(delta)
     }
 
+    /// Closes the open observed window as invalid input (SPEC §4: full vision,
+    /// `invalid_input`, no δ in the history), whatever its poses: for a window whose
+    /// chunk could not be read. Its last valid pose still starts the next window.
+    pub fn close_window_invalid(&mut self) -> Decision {
+        self.open_invalid = true;
+        self.close_window()
+    }
+
     /// Number of poses in the open observed window, the shared start pose included.
     pub fn open_poses(&self) -> usize {
         self.open.points()

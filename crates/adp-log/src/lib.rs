@@ -75,8 +75,8 @@ pub use event::{
 };
 pub use format::FORMAT_VERSION;
 pub use reader::{
-    ChannelReport, ChannelUse, EventCounts, EventReader, ReadOptions, ReadReport, inspect,
-    inspect_reader, read_events,
+    ChannelReport, ChannelUse, EventCounts, EventReader, MAX_CAUSES, ReadOptions, ReadReport,
+    Undecodable, inspect, inspect_reader, read_events,
 };
 pub use walk::{Damage, EndReason, EndedEarly, Ending};
 pub use window::{

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::decode::{self, Binding, Decoder, Overrides, Role, SchemaRef};
 use crate::error::{Error, Result};
-use crate::event::{ChunkConventions, Event, LogMetadata};
+use crate::event::{ChunkConventions, ChunkEvent, Event, LogMetadata};
 use crate::format::{FORMAT_VERSION, METADATA_NAME};
 use crate::path::FieldPath;
 use crate::reorder::{Reorder, Timed};
@@ -122,6 +122,29 @@ pub struct ChannelReport {
     pub first_error: Option<String>,
 }
 
+/// Messages of a used channel that could not be decoded, for one cause.
+///
+/// An undecodable message on the actions channel still comes out of the reader, as a
+/// chunk with no actions (see [`EventReader`]); one on the pose or decision channel is
+/// skipped.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Undecodable {
+    /// The channel's topic.
+    pub topic: String,
+    /// What the channel is read as.
+    pub role: Role,
+    /// Why they could not be decoded (the decoder's message; causes past the first
+    /// [`MAX_CAUSES`] of a reader are counted as `other causes`).
+    pub cause: String,
+    /// How many messages.
+    pub count: u64,
+    /// Log time of the first of them, ns.
+    pub first_log_time: u64,
+}
+
+/// Distinct causes of undecodable messages a reader tells apart.
+pub const MAX_CAUSES: usize = 32;
+
 /// Events produced, by kind.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EventCounts {
@@ -149,6 +172,10 @@ pub struct ReadReport {
     pub ending: Option<Ending>,
     /// Damaged records and chunks that were skipped.
     pub damaged: Vec<Damage>,
+    /// Messages of used channels that could not be decoded, by channel and cause, in the
+    /// order first seen.
+    #[serde(default)]
+    pub undecodable: Vec<Undecodable>,
     /// Every channel, in the order the log declares them.
     pub channels: Vec<ChannelReport>,
     /// Events produced so far.
@@ -260,6 +287,8 @@ struct EventSink {
     reorder: Reorder<Event>,
     events: EventCounts,
     damaged: Vec<Damage>,
+    undecodable: Vec<Undecodable>,
+    undecodable_total: u64,
     time_range: Option<(u64, u64)>,
     metadata: Option<LogMetadata>,
     other_metadata: Vec<String>,
@@ -270,6 +299,24 @@ struct EventSink {
     declared: BTreeMap<u16, u64>,
     unknown_channel_messages: u64,
     notes: Vec<String>,
+}
+
+/// A decoder's message without its trailing ` at line L column C`, so that messages failing
+/// alike at different offsets count as one cause.
+fn without_position(message: &str) -> &str {
+    let Some(at) = message.rfind(" at line ") else {
+        return message;
+    };
+    let rest = &message[at + " at line ".len()..];
+    let mut parts = rest.splitn(3, ' ');
+    let number =
+        |p: Option<&str>| p.is_some_and(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
+    let (line, word, column) = (parts.next(), parts.next(), parts.next());
+    if number(line) && word == Some("column") && number(column) {
+        &message[..at]
+    } else {
+        message
+    }
 }
 
 const MAX_DAMAGE_ENTRIES: usize = 1000;
@@ -286,6 +333,8 @@ impl EventSink {
             reorder: Reorder::new(window),
             events: EventCounts::default(),
             damaged: Vec::new(),
+            undecodable: Vec::new(),
+            undecodable_total: 0,
             time_range: None,
             metadata: None,
             other_metadata: Vec::new(),
@@ -312,9 +361,49 @@ impl EventSink {
         }
     }
 
+    fn undecodable(&mut self, topic: String, role: Role, cause: &str, t: u64) {
+        self.undecodable_total += 1;
+        let cause = without_position(cause);
+        let same = |u: &&mut Undecodable| u.topic == topic && u.role == role;
+        let known = self.undecodable.iter().filter(|u| u.topic == topic).count();
+        let cause = if known >= MAX_CAUSES {
+            "other causes"
+        } else {
+            cause
+        };
+        if let Some(u) = self
+            .undecodable
+            .iter_mut()
+            .filter(same)
+            .find(|u| u.cause == cause)
+        {
+            u.count += 1;
+            u.first_log_time = u.first_log_time.min(t);
+            return;
+        }
+        let mut cause = cause.to_string();
+        if cause.len() > 300 {
+            let mut end = 300;
+            while !cause.is_char_boundary(end) {
+                end -= 1;
+            }
+            cause.truncate(end);
+            cause.push('…');
+        }
+        self.undecodable.push(Undecodable {
+            topic,
+            role,
+            cause,
+            count: 1,
+            first_log_time: t,
+        });
+    }
+
     fn pop(&mut self) -> Option<Event> {
         let e = self.reorder.pop()?;
         match &e {
+            // An undecodable chunk is counted with its channel's errors.
+            Event::Chunk(c) if c.actions.is_empty() => {}
             Event::Chunk(_) => self.events.chunks += 1,
             Event::Pose(_) => self.events.poses += 1,
             Event::Decision(_) => self.events.decisions += 1,
@@ -455,9 +544,10 @@ impl Sink for EventSink {
         };
         let ch = &mut self.channels[i];
         ch.report.messages += 1;
-        let Some((_, decoder)) = &mut ch.binding else {
+        let Some((role, decoder)) = &mut ch.binding else {
             return;
         };
+        let role = *role;
         match decoder.decode(t, data, &mut self.conventions, &mut self.conventions_done) {
             Ok(event) => {
                 ch.report.decoded += 1;
@@ -467,6 +557,17 @@ impl Sink for EventSink {
                 ch.report.errors += 1;
                 if ch.report.first_error.is_none() {
                     ch.report.first_error = Some(e.message().to_string());
+                }
+                let topic = ch.report.topic.clone();
+                self.undecodable(topic, role, e.message(), t);
+                if role == Role::Actions {
+                    // The chunk's window still exists: it is invalid input (SPEC §4), not a
+                    // merge of its neighbours.
+                    self.reorder.push(Event::Chunk(ChunkEvent {
+                        log_time: t,
+                        index: None,
+                        actions: Vec::new(),
+                    }));
                 }
             }
         }
@@ -516,6 +617,10 @@ impl Sink for EventSink {
 /// reorder window) in memory.
 ///
 /// Iterating yields every intact event; damage never stops the iterator with an error.
+/// A message on the actions channel that cannot be decoded comes out as a chunk with no
+/// actions at its log time (decoders never produce an empty chunk), so the windower keeps
+/// its window and the gate fails safe on it; the [`ReadReport::undecodable`] entries say
+/// why.
 /// Afterwards (or at any point) [`report`](Self::report) says what was read, what was
 /// skipped and, in [`ReadReport::ending`], where the data ended and why.
 ///
@@ -561,6 +666,17 @@ impl<R: Read> EventReader<R> {
         })
     }
 
+    /// Messages of used channels that could not be decoded so far (cheap; the
+    /// [`report`](Self::report) says which and why).
+    pub fn undecodable(&self) -> u64 {
+        self.sink.undecodable_total
+    }
+
+    /// The first cause of [`undecodable`](Self::undecodable) messages, if any.
+    pub fn first_undecodable(&self) -> Option<&Undecodable> {
+        self.sink.undecodable.first()
+    }
+
     /// The episode's metadata as read so far.
     pub fn metadata(&self) -> Option<&LogMetadata> {
         self.sink.metadata.as_ref()
@@ -601,6 +717,7 @@ impl<R: Read> EventReader<R> {
             bytes_read: self.walker.bytes_read(),
             ending: self.walker.ending().cloned(),
             damaged: s.damaged.clone(),
+            undecodable: s.undecodable.clone(),
             channels,
             events: s.events,
             out_of_order: s.reorder.out_of_order,
@@ -658,4 +775,25 @@ pub fn inspect_reader<R: Read>(input: R, options: &ReadOptions) -> Result<ReadRe
     let mut reader = EventReader::new(input, options)?;
     for _ in reader.by_ref() {}
     Ok(reader.report())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::without_position;
+
+    #[test]
+    fn causes_lose_only_a_trailing_position() {
+        assert_eq!(
+            without_position(
+                "JSON: invalid type: string \"open\", expected f64 at line 1 column 141"
+            ),
+            "JSON: invalid type: string \"open\", expected f64"
+        );
+        assert_eq!(without_position("x at line 1 column"), "x at line 1 column");
+        assert_eq!(
+            without_position("x at line a column 2"),
+            "x at line a column 2"
+        );
+        assert_eq!(without_position("no position"), "no position");
+    }
 }

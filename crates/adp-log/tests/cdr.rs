@@ -242,9 +242,17 @@ fn bad_layouts_are_counted() {
         message(w, c, 9, &common::float64_multiarray(false, &[], 0, &d));
     });
     let (events, report) = read(&bytes, &ReadOptions::default());
-    assert_eq!(events.len(), 1);
+    // Each undecodable chunk still comes out, with no actions, so its window is kept.
+    assert_eq!(events.len(), 9);
+    let empty = |e: &Event| matches!(e, Event::Chunk(c) if c.actions.is_empty());
+    assert_eq!(events.iter().filter(|e| empty(e)).count(), 8);
+    assert!(!empty(&events[8]));
+    assert_eq!(report.events.chunks, 1);
     assert_eq!(report.channels[0].errors, 8);
     assert_eq!(report.channels[0].decoded, 1);
+    let counted: u64 = report.undecodable.iter().map(|u| u.count).sum();
+    assert_eq!(counted, 8);
+    assert!(report.undecodable.len() > 1, "{:?}", report.undecodable);
 }
 
 #[test]

@@ -293,7 +293,16 @@ fn malformed_chunks_are_counted_not_fatal() {
         message(w, a, 5, br#"{"index":4,"actions":[[1,2,3,4,5,6,7]]}"#);
     });
     let (events, report) = read(&bytes, &ReadOptions::default());
-    assert_eq!(events.len(), 1);
+    // The 4 undecodable chunks come out with no actions, at their log times.
+    assert_eq!(events.len(), 5);
+    for (i, e) in events.iter().enumerate() {
+        let Event::Chunk(c) = e else { panic!() };
+        assert_eq!(c.log_time, i as u64 + 1);
+        assert_eq!(c.actions.is_empty(), i < 4, "{c:?}");
+    }
+    assert_eq!(report.events.chunks, 1);
+    assert_eq!(report.undecodable.len(), 4, "{:?}", report.undecodable);
+    assert_eq!(report.undecodable[0].first_log_time, 1);
     assert_eq!(report.channels[0].errors, 4);
     assert!(
         report.channels[0]

@@ -358,6 +358,7 @@ pub fn replay(
         ratio,
         tolerance,
         no_audit,
+        strict: false,
         report: None,
         jobs: None,
     };

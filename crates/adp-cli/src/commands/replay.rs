@@ -153,6 +153,7 @@ pub fn plan_with(args: &ReplayArgs, config: Option<(Config, String)>) -> Result<
         omega,
         read: read_options(&args.topics)?,
         audit: !args.no_audit,
+        strict: args.strict,
         tolerance: Tolerance {
             rel: args.tolerance,
             ..Tolerance::default()
@@ -177,6 +178,23 @@ fn diagnostics(label: &str, report: &FileReport) -> String {
         Integrity::Damaged(why) => s.push_str(&format!(
             "warning: {label}: damaged, replayed what was intact: {why}\n"
         )),
+    }
+    for u in &report.read.undecodable {
+        let what = match u.role {
+            adp_log::Role::Actions if report.poses_only.is_none() => {
+                ", each replayed as an invalid_input window"
+            }
+            _ => "",
+        };
+        s.push_str(&format!(
+            "warning: {label}: {} message(s) on {} ({}) could not be decoded{what}, the first \
+             at log time {} ns: {}\n",
+            u.count,
+            u.topic,
+            u.role,
+            u.first_log_time,
+            adp_core::error::brief(&u.cause)
+        ));
     }
     for n in &report.read.notes {
         s.push_str(&format!("note: {label}: {n}\n"));
