@@ -29,35 +29,6 @@ uint32 size
 uint32 stride
 """
 
-POSE_STAMPED = """std_msgs/Header header
-geometry_msgs/Pose pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Pose
-Point position
-Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
-
-STEP_NS = 50_000_000
-
 
 def trajectory(windows: int = 24, omega: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Chunks (windows × ω × 7) and positions (1 + windows·ω × 3) of an arm that alternates
@@ -112,7 +83,9 @@ def check(got: list[dict[str, Any]], want: list[adp.Decision], exact: bool) -> N
 
 
 @pytest.mark.parametrize("scalar", ["float32", "float64"])
-def test_ros2_logs_written_by_mcap_ros2_support(tmp_path: Path, adp_cli: Path, scalar: str) -> None:
+def test_ros2_logs_written_by_mcap_ros2_support(
+    tmp_path: Path, adp_cli: Path, scalar: str, episodes: Any
+) -> None:
     writer_mod = pytest.importorskip("mcap_ros2.writer")
     chunks, positions = trajectory()
     if scalar == "float32":
@@ -125,7 +98,7 @@ def test_ros2_logs_written_by_mcap_ros2_support(tmp_path: Path, adp_cli: Path, s
         array = w.register_msgdef(
             f"std_msgs/msg/{name}", MULTI_ARRAY.format(base="", scalar=scalar)
         )
-        pose = w.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
+        pose = w.register_msgdef("geometry_msgs/msg/PoseStamped", episodes.POSE_STAMPED)
         t = 1_000_000_000
 
         def write_pose(p: np.ndarray, t: int) -> None:
@@ -164,7 +137,7 @@ def test_ros2_logs_written_by_mcap_ros2_support(tmp_path: Path, adp_cli: Path, s
                 log_time=t,
             )
             for p in positions[k * omega + 1 : (k + 1) * omega + 1]:
-                t += STEP_NS
+                t += episodes.STEP_NS
                 write_pose(p, t)
         w.finish()
 
@@ -176,7 +149,9 @@ def test_ros2_logs_written_by_mcap_ros2_support(tmp_path: Path, adp_cli: Path, s
     )
 
 
-def test_json_logs_written_by_the_mcap_library(tmp_path: Path, adp_cli: Path) -> None:
+def test_json_logs_written_by_the_mcap_library(
+    tmp_path: Path, adp_cli: Path, episodes: Any
+) -> None:
     writer_mod = pytest.importorskip("mcap.writer")
     chunks, positions = trajectory()
     omega = chunks.shape[1]
@@ -215,7 +190,7 @@ def test_json_logs_written_by_the_mcap_library(tmp_path: Path, adp_cli: Path) ->
             msg = {"index": k + 1, "omega": omega, "actions": c.tolist()}
             w.add_message(chunk_channel, t, json.dumps(msg).encode(), t)
             for p in positions[k * omega + 1 : (k + 1) * omega + 1]:
-                t += STEP_NS
+                t += episodes.STEP_NS
                 write_pose(p, t)
         w.finish()
 
