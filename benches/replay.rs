@@ -35,27 +35,10 @@ use criterion::{Criterion, Throughput, criterion_group};
 const WINDOWS: usize = 10_000;
 const OMEGA: usize = 8;
 
-/// Chunks and poses of a synthetic episode (speeds that rise and fall).
+/// Chunks and observed positions of a random episode (speeds that rise and fall).
 fn episode() -> (Vec<Vec<[f64; 7]>>, Vec<[f64; 3]>) {
-    let mut p = [0.4, 0.0, 0.3];
-    let mut poses = vec![p];
-    let mut chunks = Vec::with_capacity(WINDOWS);
-    for w in 0..WINDOWS {
-        let speed = 0.002 + 0.02 * (w as f64 / 6.0).sin().abs();
-        let chunk: Vec<[f64; 7]> = (0..OMEGA)
-            .map(|k| {
-                let a = (w * OMEGA + k) as f64 * 0.37;
-                let v = [speed * a.cos(), speed * a.sin(), 0.1 * speed];
-                for i in 0..3 {
-                    p[i] += v[i];
-                }
-                poses.push(p);
-                [v[0], v[1], v[2], 0.001, 0.0, 0.0, 1.0]
-            })
-            .collect();
-        chunks.push(chunk);
-    }
-    (chunks, poses)
+    let e = adp_testkit::synthetic::random(1, WINDOWS, OMEGA);
+    (e.chunks, e.poses.iter().map(|(p, _)| *p).collect())
 }
 
 fn time(i: usize) -> u64 {

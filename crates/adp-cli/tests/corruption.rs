@@ -69,7 +69,7 @@ fn flipped_bytes_never_panic_and_keep_what_is_intact() {
     for i in 0..120 {
         let mut damaged = bytes.clone();
         let at =
-            MAGIC + (rng.next() * (bytes.len() - MAGIC) as f64) as usize % (bytes.len() - MAGIC);
+            MAGIC + (rng.signed() * (bytes.len() - MAGIC) as f64) as usize % (bytes.len() - MAGIC);
         damaged[at] ^= 1 << (i % 8);
         let r = replay(&dir, "flipped.mcap", &damaged);
         assert!(

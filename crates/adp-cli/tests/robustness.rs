@@ -246,7 +246,7 @@ fn garbage_and_empty_files() {
         ("noise.mcap", {
             let mut rng = Rng::new(9);
             let mut v = b"\x89MCAP0\r\n".to_vec();
-            v.extend((0..4096).map(|_| (rng.next() * 127.0 + 128.0) as u8));
+            v.extend((0..4096).map(|_| (rng.signed() * 127.0 + 128.0) as u8));
             v
         }),
     ];

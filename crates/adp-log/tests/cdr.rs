@@ -642,10 +642,10 @@ fn value(rng: &mut Rng, p: Primitive) -> f64 {
         Primitive::Uint32 => (r as u32) as f64,
         Primitive::Int64 => ((r >> 11) as i64 - (1 << 52)) as f64,
         Primitive::Uint64 => (r >> 11) as f64,
-        Primitive::Float32 => f64::from((rng.f64() * 2000.0 - 1000.0) as f32),
+        Primitive::Float32 => f64::from((rng.unit() * 2000.0 - 1000.0) as f32),
         Primitive::Float64 => {
             let v = f64::from_bits(r);
-            if v.is_finite() { v } else { rng.f64() }
+            if v.is_finite() { v } else { rng.unit() }
         }
     }
 }
@@ -686,7 +686,7 @@ fn put(c: &mut Cdr, p: Primitive, v: f64) {
 }
 
 fn generate(seed: u64, n: usize) -> Vec<Gen> {
-    let mut rng = Rng(seed | 1);
+    let mut rng = Rng::new(seed);
     let prim = |rng: &mut Rng| PRIMS[rng.below(PRIMS.len())];
     (0..n)
         .map(|_| match rng.below(7) {
@@ -854,8 +854,8 @@ proptest! {
     /// Float64MultiArray chunks of any shape round-trip through a log.
     #[test]
     fn multiarray_round_trip(omega in 1usize..20, be in any::<bool>(), label in "[a-z]{0,9}", seed in any::<u64>()) {
-        let mut rng = Rng(seed | 1);
-        let data: Vec<f64> = (0..omega * 7).map(|_| rng.f64() - 0.5).collect();
+        let mut rng = Rng::new(seed);
+        let data: Vec<f64> = (0..omega * 7).map(|_| rng.unit() - 0.5).collect();
         let dims = [(label.as_str(), omega as u32, (omega * 7) as u32), ("action", 7, 7)];
         let bytes = build_mcap(None, None, |w| {
             let c = channel(w, "/a", "std_msgs/msg/Float64MultiArray", "ros2msg", &common::multiarray_definition("float64"), "cdr");

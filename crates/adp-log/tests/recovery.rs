@@ -143,7 +143,7 @@ fn a_chunk_with_a_bad_crc_is_skipped_and_reading_goes_on() {
 fn bit_flips_never_panic() {
     for compression in COMPRESSIONS {
         let bytes = common::episode(4, 8, opts(compression, 700), true);
-        let mut rng = Rng(0xdead_beef ^ compression as u64);
+        let mut rng = Rng::new(0xdead_beef ^ compression as u64);
         for _ in 0..1500 {
             let mut b = bytes.clone();
             let flips = 1 + rng.below(3);
@@ -160,7 +160,7 @@ fn bit_flips_never_panic() {
 
 #[test]
 fn garbage_and_hostile_lengths_never_panic() {
-    let mut rng = Rng(42);
+    let mut rng = Rng::new(42);
     for n in [0usize, 1, 7, 8, 9, 17, 100, 5000] {
         for _ in 0..50 {
             let mut b: Vec<u8> = (0..n).map(|_| rng.next_u64() as u8).collect();

@@ -1,5 +1,6 @@
 //! Test support shared by the workspace's test suites and examples: the bundled synthetic
-//! pick-and-place episode ([`synthetic`]), a CDR encoder ([`cdr`]), ROS 2 message
+//! pick-and-place episode and random episodes for property tests ([`synthetic`]), a seeded
+//! generator ([`rng`]), a CDR encoder ([`cdr`]), ROS 2 message
 //! definitions ([`ros2`]), the MCAP conformance files that live beside the repository
 //! (`../shared/testdata/mcap-conformance`, third-party data a fresh clone does not have:
 //! tests that need it skip with a one-line message, [`shared_data`]), their rebuilding from
@@ -14,6 +15,7 @@ use serde_json::Value;
 
 pub mod alloc;
 pub mod cdr;
+pub mod rng;
 pub mod ros2;
 pub mod synthetic;
 

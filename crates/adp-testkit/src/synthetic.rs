@@ -1,4 +1,7 @@
-//! A synthetic pick-and-place episode: the project's bundled example.
+//! Synthetic episodes: the project's bundled pick-and-place example ([`pick_and_place`]) and
+//! random episodes with logging times for property tests ([`random`]).
+//!
+//! ## The pick-and-place example
 //!
 //! Five phases, as ADP expects them: a **fast reach** to the object, a **slow grasp**
 //! (fine approach, gripper closes), a **lift**, a **fast transport**, and a **slow place**
@@ -13,6 +16,8 @@
 //! assert_eq!(episode.poses.len(), 1 + episode.chunks.len() * episode.omega);
 //! assert_eq!(episode.phases.first(), Some(&"reach"));
 //! ```
+
+use crate::rng::Rng;
 
 /// One observed end-effector pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,16 +63,8 @@ fn profile(phase: &str, chunk: usize) -> f64 {
 /// The bundled episode: 32 chunks of ω = 8, deterministic for a given `seed`.
 pub fn pick_and_place(seed: u64) -> Episode {
     let omega = 8;
-    let mut rng = seed ^ 0x5DEE_CE66_D1CE_F00D;
-    let mut noise = move |scale: f64| {
-        // SplitMix64 → uniform in [−scale, scale].
-        rng = rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        ((z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * scale
-    };
+    let mut rng = Rng::from_state(seed ^ 0x5DEE_CE66_D1CE_F00D);
+    let mut noise = move |scale: f64| rng.signed() * scale;
     let mut chunks = Vec::new();
     let mut phases = Vec::new();
     let mut target = [0.45, -0.10, 0.30];
@@ -132,5 +129,82 @@ fn pose(position: [f64; 3], yaw: f64) -> ObservedPose {
     ObservedPose {
         position,
         orientation: [0.0, 0.0, s, c],
+    }
+}
+
+/// A random episode with the log time of every message: what the end-to-end tests write
+/// into logs and replay.
+#[derive(Debug, Clone)]
+pub struct TimedEpisode {
+    /// Actions per chunk (ω).
+    pub omega: usize,
+    /// Commanded chunks of ω actions `[Δx, Δy, Δz, Δφ, Δθ, Δψ, g]`.
+    pub chunks: Vec<Vec<[f64; 7]>>,
+    /// Observed `(position, orientation [x, y, z, w])`: the start, then one after each action.
+    pub poses: Vec<([f64; 3], [f64; 4])>,
+    /// Log time of each chunk, ns.
+    pub chunk_times: Vec<u64>,
+    /// Log time of each pose, ns.
+    pub pose_times: Vec<u64>,
+}
+
+impl TimedEpisode {
+    /// The poses of window `w` (0-based) after its start pose.
+    pub fn window_poses(&self, w: usize) -> &[([f64; 3], [f64; 4])] {
+        &self.poses[w * self.omega + 1..=(w + 1) * self.omega]
+    }
+}
+
+/// `windows` chunks of ω with speeds that rise and fall in phases (so that both states and
+/// streak resets occur) in random directions; the observed poses follow the commands with
+/// a lag. Chunks come every 20 ms after the previous window's last pose, poses every 50 ms.
+///
+/// ```
+/// let e = adp_testkit::synthetic::random(3, 5, 8);
+/// assert_eq!((e.chunks.len(), e.poses.len()), (5, 1 + 5 * 8));
+/// assert!(e.chunk_times[0] < e.pose_times[1]);
+/// ```
+pub fn random(seed: u64, windows: usize, omega: usize) -> TimedEpisode {
+    let mut rng = Rng::new(seed);
+    let mut chunks = Vec::new();
+    let mut pos = [0.4, 0.0, 0.3];
+    let mut target = pos;
+    let mut poses = vec![(pos, [0.0, 0.0, 0.0, 1.0])];
+    let mut t = 1_000_000_000u64;
+    let mut pose_times = vec![t];
+    let mut chunk_times = Vec::new();
+    for w in 0..windows {
+        let phase = (w as f64 / 6.0).sin().abs();
+        let speed = 0.002 + 0.02 * phase * (1.0 + 0.2 * rng.signed());
+        let dir = [rng.signed(), rng.signed(), 0.3 * rng.signed()];
+        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
+            .sqrt()
+            .max(1e-9);
+        t += 20_000_000;
+        chunk_times.push(t);
+        let mut chunk = Vec::new();
+        for _ in 0..omega {
+            let v = [
+                dir[0] / n * speed + 0.0005 * rng.signed(),
+                dir[1] / n * speed + 0.0005 * rng.signed(),
+                dir[2] / n * speed + 0.0005 * rng.signed(),
+            ];
+            chunk.push([v[0], v[1], v[2], 0.001 * rng.signed(), 0.0, 0.0, 1.0]);
+            for i in 0..3 {
+                target[i] += v[i];
+                pos[i] += 0.8 * (target[i] - pos[i]) + 0.0001 * rng.signed();
+            }
+            t += 50_000_000;
+            pose_times.push(t);
+            poses.push((pos, [0.0, 0.0, 0.0, 1.0]));
+        }
+        chunks.push(chunk);
+    }
+    TimedEpisode {
+        omega,
+        chunks,
+        poses,
+        chunk_times,
+        pose_times,
     }
 }

@@ -1,6 +1,6 @@
 //! Shared helpers of the end-to-end tests: synthetic episodes, logs written in both
 //! encodings (the project's JSON through adp-log's writer; ROS 2 CDR through the mcap
-//! crate and a small CDR encoder here), the built binary run with a timeout, and a gate
+//! crate and adp-testkit's CDR encoder), the built binary run with a timeout, and a gate
 //! run in-process on the same inputs as the independent reference.
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
@@ -13,86 +13,19 @@ use std::time::{Duration, Instant};
 use adp_core::{Decision, Gate, GateConfig};
 use adp_log::{ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
 
-/// A synthetic episode: chunks and the poses observed while executing them.
-#[derive(Debug, Clone)]
-pub struct Episode {
-    pub omega: usize,
-    pub chunks: Vec<Vec<[f64; 7]>>,
-    /// Start pose, then one after each action.
-    pub poses: Vec<([f64; 3], [f64; 4])>,
-    /// Log time of each chunk, ns.
-    pub chunk_times: Vec<u64>,
-    /// Log time of each pose, ns.
-    pub pose_times: Vec<u64>,
-}
+#[allow(unused_imports)] // not every test file uses them
+pub use adp_testkit::rng::Rng;
+#[allow(unused_imports)]
+pub use adp_testkit::synthetic::TimedEpisode as Episode;
 
-/// Seeded uniform numbers in [−1, 1] (SplitMix64).
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x1234_5678_9ABC_DEF0)
-    }
-    pub fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-}
-
-/// An episode of `windows` chunks of ω: speeds that rise and fall in phases, so that both
-/// states and streak resets occur; observed poses follow the commands with a lag.
+/// The random episode of `adp_testkit::synthetic::random`.
 pub fn episode(seed: u64, windows: usize, omega: usize) -> Episode {
-    let mut rng = Rng::new(seed);
-    let mut chunks = Vec::new();
-    let mut pos = [0.4, 0.0, 0.3];
-    let mut target = pos;
-    let mut poses = vec![(pos, [0.0, 0.0, 0.0, 1.0])];
-    let mut t = 1_000_000_000u64;
-    let mut pose_times = vec![t];
-    let mut chunk_times = Vec::new();
-    for w in 0..windows {
-        let phase = (w as f64 / 6.0).sin().abs();
-        let speed = 0.002 + 0.02 * phase * (1.0 + 0.2 * rng.next());
-        let dir = [rng.next(), rng.next(), 0.3 * rng.next()];
-        let n = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2])
-            .sqrt()
-            .max(1e-9);
-        t += 20_000_000;
-        chunk_times.push(t);
-        let mut chunk = Vec::new();
-        for _ in 0..omega {
-            let v = [
-                dir[0] / n * speed + 0.0005 * rng.next(),
-                dir[1] / n * speed + 0.0005 * rng.next(),
-                dir[2] / n * speed + 0.0005 * rng.next(),
-            ];
-            chunk.push([v[0], v[1], v[2], 0.001 * rng.next(), 0.0, 0.0, 1.0]);
-            for i in 0..3 {
-                target[i] += v[i];
-                pos[i] += 0.8 * (target[i] - pos[i]) + 0.0001 * rng.next();
-            }
-            t += 50_000_000;
-            pose_times.push(t);
-            poses.push((pos, [0.0, 0.0, 0.0, 1.0]));
-        }
-        chunks.push(chunk);
-    }
-    Episode {
-        omega,
-        chunks,
-        poses,
-        chunk_times,
-        pose_times,
-    }
+    adp_testkit::synthetic::random(seed, windows, omega)
 }
 
 /// The poses of window `w` (0-based) after its start pose.
 pub fn window_poses(e: &Episode, w: usize) -> &[([f64; 3], [f64; 4])] {
-    &e.poses[w * e.omega + 1..=(w + 1) * e.omega]
+    e.window_poses(w)
 }
 
 /// The gate run in-process on the episode's observed poses, window by window.
@@ -172,79 +105,17 @@ pub fn json_log(e: &Episode, opts: &JsonLog) -> Vec<u8> {
     w.finish().unwrap().into_inner()
 }
 
-/// A CDR encoder with ROS 2's alignment (XCDR1, little endian).
-pub struct Cdr {
-    buf: Vec<u8>,
-}
-
-impl Cdr {
-    pub fn new() -> Self {
-        Cdr {
-            buf: vec![0, 1, 0, 0],
-        }
-    }
-    fn align(&mut self, n: usize) {
-        while (self.buf.len() - 4) % n != 0 {
-            self.buf.push(0);
-        }
-    }
-    pub fn u32(&mut self, v: u32) -> &mut Self {
-        self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-        self
-    }
-    pub fn i32(&mut self, v: i32) -> &mut Self {
-        self.align(4);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-        self
-    }
-    pub fn f64(&mut self, v: f64) -> &mut Self {
-        self.align(8);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-        self
-    }
-    pub fn string(&mut self, s: &str) -> &mut Self {
-        self.u32(s.len() as u32 + 1);
-        self.buf.extend_from_slice(s.as_bytes());
-        self.buf.push(0);
-        self
-    }
-    pub fn finish(&mut self) -> Vec<u8> {
-        std::mem::take(&mut self.buf)
-    }
-}
-
 /// A chunk as a `Float64MultiArray` with an `ω × 7` layout.
 pub fn cdr_chunk(actions: &[[f64; 7]]) -> Vec<u8> {
-    let mut c = Cdr::new();
-    c.u32(2);
-    c.string("steps")
-        .u32(actions.len() as u32)
-        .u32(actions.len() as u32 * 7);
-    c.string("action").u32(7).u32(7);
-    c.u32(0);
-    c.u32(actions.len() as u32 * 7);
-    for a in actions {
-        for v in a {
-            c.f64(*v);
-        }
-    }
-    c.finish()
+    let n = actions.len() as u32;
+    let dims = [("steps", n, n * 7), ("action", 7, 7)];
+    adp_testkit::cdr::float64_multiarray(false, &dims, 0, actions.as_flattened())
 }
 
-/// A pose as a `PoseStamped`.
+/// A pose as a `PoseStamped` in frame `world`.
 pub fn cdr_pose(t: u64, p: [f64; 3], q: [f64; 4]) -> Vec<u8> {
-    let mut c = Cdr::new();
-    c.i32((t / 1_000_000_000) as i32)
-        .u32((t % 1_000_000_000) as u32)
-        .string("world");
-    for v in p {
-        c.f64(v);
-    }
-    for v in q {
-        c.f64(v);
-    }
-    c.finish()
+    let (sec, nanosec) = ((t / 1_000_000_000) as i32, (t % 1_000_000_000) as u32);
+    adp_testkit::cdr::pose_stamped(false, sec, nanosec, "world", p, q)
 }
 
 /// The episode as a ROS 2 log: `/policy/actions` (Float64MultiArray) and `/robot/ee_pose`

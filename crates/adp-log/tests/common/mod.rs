@@ -1,5 +1,6 @@
-//! Shared test helpers: in-memory MCAP builders, and the CDR encoder and ROS 2 message
-//! definitions of `adp-testkit`, and a shared in-memory stream.
+//! Shared test helpers: in-memory MCAP builders; the CDR encoder, ROS 2 message
+//! definitions, seeded generator and random episode of `adp-testkit`; a shared in-memory
+//! stream.
 #![allow(dead_code, clippy::unwrap_used)]
 
 use std::cell::RefCell;
@@ -96,23 +97,8 @@ impl Seek for SharedBuf {
     }
 }
 
-/// A tiny deterministic generator for tests that want noise without proptest.
-pub struct Rng(pub u64);
-
-impl Rng {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        self.0
-    }
-    pub fn f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-}
+#[allow(unused_imports)] // not every test file uses it
+pub use adp_testkit::rng::Rng;
 
 /// An episode in the project's format: start pose, then `windows` times a chunk of
 /// `omega` actions and one pose per action.
@@ -129,26 +115,15 @@ pub fn episode(
             .with("omega", omega.to_string()),
     )
     .unwrap();
-    let mut rng = Rng(0x9e3779b97f4a7c15);
+    let e = adp_testkit::synthetic::random(7, windows, omega);
     let mut t = 1_000u64;
-    let mut p = [0.4, 0.0, 0.2];
-    w.write_pose(t, p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
-    for i in 0..windows {
+    w.write_pose(t, e.poses[0].0, Some(e.poses[0].1)).unwrap();
+    for (i, actions) in e.chunks.iter().enumerate() {
         t += 10;
-        let actions: Vec<[f64; 7]> = (0..omega)
-            .map(|_| {
-                let mut a = [0.0; 7];
-                for v in &mut a {
-                    *v = rng.f64() * 0.02 - 0.01;
-                }
-                a
-            })
-            .collect();
-        w.write_chunk(t, &actions).unwrap();
-        for a in &actions {
+        w.write_chunk(t, actions).unwrap();
+        for (p, q) in e.window_poses(i) {
             t += 10;
-            p = [p[0] + a[0], p[1] + a[1], p[2] + a[2]];
-            w.write_pose(t, p, Some([0.0, 0.0, 0.0, 1.0])).unwrap();
+            w.write_pose(t, *p, Some(*q)).unwrap();
         }
         t += 1;
         let d = adp_log::LoggedDecision::new(
