@@ -68,9 +68,9 @@ fn mcap_replay_regressions_conformance_files_and_truncations() {
             adp_fuzzing::mcap_replay(&std::fs::read(path).unwrap());
         }
     } else {
-        eprintln!(
-            "skipped the conformance files: third-party test data missing: \
-             ../shared/testdata/mcap-conformance (beside the repository)"
+        adp_testkit::skipped(
+            "the conformance files: third-party test data missing: \
+             ../shared/testdata/mcap-conformance (beside the repository)",
         );
     }
     let example = root().join("examples/pick_place.mcap");

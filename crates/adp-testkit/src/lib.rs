@@ -29,11 +29,18 @@ pub fn shared_data(relative: &str) -> Option<PathBuf> {
     if path.exists() {
         Some(path)
     } else {
-        eprintln!(
-            "skipped: third-party test data missing: ../shared/{relative} (beside the repository)"
-        );
+        skipped(&format!(
+            "third-party test data missing: ../shared/{relative} (beside the repository)"
+        ));
         None
     }
+}
+
+/// Says `skipped: {why}` on the test process's stderr, past the test harness's capture, so
+/// that the line shows in the output of a test that passes.
+pub fn skipped(why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "skipped: {why}");
 }
 
 /// The conformance directory, beside the repository; `None` (said on stderr) when absent.
