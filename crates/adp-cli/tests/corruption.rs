@@ -68,8 +68,7 @@ fn flipped_bytes_never_panic_and_keep_what_is_intact() {
     let mut codes = [0usize; 4];
     for i in 0..120 {
         let mut damaged = bytes.clone();
-        let at =
-            MAGIC + (rng.signed() * (bytes.len() - MAGIC) as f64) as usize % (bytes.len() - MAGIC);
+        let at = MAGIC + rng.below(bytes.len() - MAGIC);
         damaged[at] ^= 1 << (i % 8);
         let r = replay(&dir, "flipped.mcap", &damaged);
         assert!(

@@ -166,11 +166,11 @@ struct Gen(Rng);
 
 impl Gen {
     fn pick<'a>(&mut self, items: &[&'a str]) -> &'a str {
-        let i = ((self.0.signed() + 1.0) / 2.0 * items.len() as f64) as usize;
+        let i = (self.0.unit() * items.len() as f64) as usize;
         items[i.min(items.len() - 1)]
     }
     fn chance(&mut self, p: f64) -> bool {
-        (self.0.signed() + 1.0) / 2.0 < p
+        self.0.unit() < p
     }
 }
 
