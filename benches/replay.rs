@@ -26,8 +26,8 @@ use std::time::Duration;
 
 use adp::core::config::Source as Motion;
 use adp::log::{EpisodeWriter, WriterOptions};
-use adp_cli::engine::{Engine, Input};
-use adp_cli::replay::{Ignore, Setup, Source, replay};
+use adp_replay::engine::{Engine, Input};
+use adp_replay::{Ignore, LogSource, ReplayOptions, replay};
 use adp_testkit::cdr::{float64_multiarray, pose_stamped};
 use adp_testkit::ros2::{multiarray_definition, pose_stamped_definition};
 use criterion::{Criterion, Throughput, criterion_group};
@@ -141,8 +141,8 @@ fn read_only(bytes: &[u8]) -> usize {
 
 fn bench(c: &mut Criterion) {
     let logs = logs();
-    let official = Setup::preset("official").unwrap();
-    let paper = Setup::preset("paper").unwrap();
+    let official = ReplayOptions::preset("official").unwrap();
+    let paper = ReplayOptions::preset("paper").unwrap();
     let mut g = c.benchmark_group("replay");
     g.sample_size(10)
         .warm_up_time(Duration::from_millis(500))
@@ -153,13 +153,13 @@ fn bench(c: &mut Criterion) {
         g.bench_function(format!("read/{name}"), |b| {
             b.iter(|| read_only(black_box(bytes)))
         });
-        let cases: &[(&str, &Setup)] = if name.ends_with("chunks-only") {
+        let cases: &[(&str, &ReplayOptions)] = if name.ends_with("chunks-only") {
             &[("commanded", &paper)]
         } else {
             &[("observed", &official), ("commanded", &paper)]
         };
         for (mode, setup) in cases {
-            let source = Source::Bytes(Arc::clone(bytes));
+            let source = LogSource::Bytes(Arc::clone(bytes));
             let report = replay(&source, setup, &mut Ignore).unwrap();
             assert_eq!(report.tally.decisions, WINDOWS as u64, "{name}/{mode}");
             assert_eq!(
@@ -223,15 +223,15 @@ fn paired<A, B>(name: &str, rounds: usize, op: impl FnMut() -> A, floor: impl Fn
 
 fn paired_table() {
     let logs = logs();
-    let official = Setup::preset("official").unwrap();
-    let paper = Setup::preset("paper").unwrap();
+    let official = ReplayOptions::preset("official").unwrap();
+    let paper = ReplayOptions::preset("paper").unwrap();
     println!(
         "\n| paired, {WINDOWS} windows of ω = {OMEGA}, medians | replay | windows/s | read only | windows/s | replay / read |"
     );
     println!("|---|---|---|---|---|---|");
     for (name, bytes) in &logs {
-        let source = Source::Bytes(Arc::clone(bytes));
-        let cases: &[(&str, &Setup)] = if name.ends_with("chunks-only") {
+        let source = LogSource::Bytes(Arc::clone(bytes));
+        let cases: &[(&str, &ReplayOptions)] = if name.ends_with("chunks-only") {
             &[("commanded", &paper)]
         } else {
             &[("observed", &official), ("commanded", &paper)]

@@ -12,7 +12,7 @@ use std::process::{Command, Stdio};
 use adp::core::config::Source;
 use adp::core::{Decision, Gate};
 use adp::log::{EpisodeWriter, EventReader, Input, ReadOptions};
-use adp_cli::engine::Engine;
+use adp_replay::engine::Engine;
 use adp_testkit::synthetic::pick_and_place;
 
 /// Child: writes the synthetic episode window by window, flushing after each and

@@ -40,6 +40,7 @@ from adp._adp import (
 from adp._errors import (
     AdpError,
     ConfigError,
+    ConfigWarning,
     InputTypeError,
     InvalidValueError,
     LogError,
@@ -49,6 +50,7 @@ from adp._errors import (
 __all__ = [
     "AdpError",
     "ConfigError",
+    "ConfigWarning",
     "Decision",
     "EpisodeLogger",
     "Gate",

@@ -14,6 +14,12 @@ catches ``ValueError`` or ``TypeError`` keeps working:
   (not numeric, not a path or a dict, ...).
 - :class:`LogError` (``OSError``): writing an MCAP log failed.
 
+One warning, not an error: :class:`ConfigWarning` (a ``UserWarning``), raised with
+``warnings.warn`` for each key of a config that is read without effect or in a way a
+user may not expect (``adp.replay(config=...)`` with the reference implementation's
+``L_eff``, or ``qk_keep_enabled`` while the gate decides). Turn it into an error with
+``warnings.simplefilter("error", adp.ConfigWarning)``.
+
 A NaN or infinite *action* or *position* is never an error: the gate turns it into a
 full-vision decision with reason ``invalid_input``.
 """
@@ -23,6 +29,7 @@ from __future__ import annotations
 __all__ = [
     "AdpError",
     "ConfigError",
+    "ConfigWarning",
     "InputTypeError",
     "InvalidValueError",
     "LogError",
@@ -54,6 +61,20 @@ class LogError(AdpError, OSError):
     """Writing or reading an MCAP log failed."""
 
 
-for _cls in (AdpError, ShapeError, InvalidValueError, ConfigError, InputTypeError, LogError):
+class ConfigWarning(UserWarning):
+    """A configuration key was read without effect, or in a way a user may not expect;
+    the message names the key (``config: L_eff: accepted; the reference never uses it
+    (no effect)``)."""
+
+
+for _cls in (
+    AdpError,
+    ShapeError,
+    InvalidValueError,
+    ConfigError,
+    InputTypeError,
+    LogError,
+    ConfigWarning,
+):
     _cls.__module__ = "adp"  # shown as adp.ShapeError in tracebacks; pickles by that name
 del _cls

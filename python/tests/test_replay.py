@@ -200,6 +200,37 @@ def test_config_dict_and_fields(repo: Path, tmp_path: Path, adp_cli: Path) -> No
     assert explicit.decisions == adp.replay(path).decisions
 
 
+def test_config_notes_are_warnings(repo: Path, tmp_path: Path, adp_cli: Path) -> None:
+    # The reference's JSON with a key its code never reads: the CLI prints a note on
+    # stderr; adp.replay raises it as an adp.ConfigWarning, and replays the same.
+    path = repo / "examples" / "pick_place.mcap"
+    reference = {"decision_method": "adjacent", "L_eff": 0.15, "qk_keep_ratio": 0.5}
+    config = tmp_path / "prune_v2_config.json"
+    config.write_text(json.dumps(reference))
+    out = subprocess.run(
+        [str(adp_cli), "replay", str(path), "--json", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    notes = [line for line in out.stderr.splitlines() if line.startswith("warning: config: ")]
+    assert notes == ["warning: config: L_eff: accepted; the reference never uses it (no effect)"]
+    assert issubclass(adp.ConfigWarning, UserWarning)
+    assert not issubclass(adp.ConfigWarning, adp.AdpError)
+    for given in (config, reference):
+        with pytest.warns(adp.ConfigWarning) as caught:
+            r = adp.replay(path, config=given)
+        assert [str(w.message) for w in caught] == [n[len("warning: ") :] for n in notes]
+        assert all(w.filename == __file__ for w in caught), "attributed to the caller"
+        assert [d.to_dict()["delta"] for d in r.decisions] == [
+            json.loads(line)["delta"] for line in out.stdout.splitlines()
+        ]
+        assert r.report["ratio"] == 0.5
+    # Where warnings are errors (as in this suite), the note stops the replay.
+    with pytest.raises(adp.ConfigWarning, match="L_eff"):
+        adp.replay(path, config=reference)
+
+
 def test_streams_that_cannot_seek(repo: Path) -> None:
     data = (repo / "examples" / "pick_place.mcap").read_bytes()
 

@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use adp_core::config::Source;
+use adp_log::ReadOptions;
+use adp_replay::ReplayError;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 
 /// The exit codes, shown in `--help` and in the project's CLI docs.
@@ -60,6 +62,25 @@ pub struct TopicArgs {
     /// (e.g. `actions=data`, `pose=pose.position`); may be repeated.
     #[arg(long, value_name = "ROLE=PATH")]
     pub field: Vec<String>,
+}
+
+impl TopicArgs {
+    /// The reader's options from the topic flags.
+    ///
+    /// # Errors
+    /// A `--field` that is not `ROLE=PATH` with a known role and a valid path.
+    pub fn read_options(&self) -> Result<ReadOptions, ReplayError> {
+        let mut options = ReadOptions {
+            actions_topic: self.actions_topic.clone(),
+            pose_topic: self.pose_topic.clone(),
+            decision_topic: self.decision_topic.clone(),
+            ..ReadOptions::default()
+        };
+        for f in &self.field {
+            adp_replay::options::add_field(&mut options, f)?;
+        }
+        Ok(options)
+    }
 }
 
 /// `adp-cli replay`.
@@ -207,6 +228,26 @@ mod tests {
             &["--format", "yaml"],
         ] {
             assert!(format(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn topics_and_fields() {
+        let topics = TopicArgs {
+            pose_topic: Some("/tcp".into()),
+            field: vec!["actions=data".into(), "pose=pose.position".into()],
+            ..TopicArgs::default()
+        };
+        let o = topics.read_options().unwrap();
+        assert_eq!(o.pose_topic.as_deref(), Some("/tcp"));
+        assert_eq!(o.actions_field.as_deref(), Some("data"));
+        assert_eq!(o.pose_field.as_deref(), Some("pose.position"));
+        for bad in ["data", "velocity=x", "pose=a[b"] {
+            let topics = TopicArgs {
+                field: vec![bad.into()],
+                ..TopicArgs::default()
+            };
+            assert!(topics.read_options().is_err(), "{bad}");
         }
     }
 

@@ -3,7 +3,7 @@
 //! The `adp-cli` binary is `main() { exit(run(args_os())) }`, and the `adp-py` wheel's
 //! `adp-cli` console command calls the same function through `adp._adp.cli_main`, so both
 //! parse, print and exit alike: results go to stdout, diagnostics to stderr, and an error
-//! prints `Error: {e:#}` and exits 2 (see [`crate::cli::EXIT_CODES`]).
+//! prints `Error: {e:#}` and exits 2 (see [`EXIT_CODES`](crate::cli::EXIT_CODES)).
 
 use std::ffi::OsString;
 use std::io::Write;
@@ -14,10 +14,14 @@ use clap::error::ErrorKind;
 use crate::cli::{Cli, Command};
 use crate::commands;
 
+/// Whether `e` is a write to a reader that went away (`adp-cli replay … | head`).
 fn broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {
-        c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        let io = c.downcast_ref::<std::io::Error>().or_else(|| {
+            c.downcast_ref::<adp_replay::ReplayError>()
+                .and_then(adp_replay::ReplayError::observer_io)
+        });
+        io.is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
 }
 

@@ -1,5 +1,5 @@
-//! Output files (`--plot`, `--write`): never an input, never the same file twice, and
-//! written whole or not at all.
+//! Output files (`--plot`, `--write`, `--report`): never an input, never the same file
+//! twice, and written whole or not at all.
 //!
 //! - [`check`] compares every output with every input (the logs, the config file) and
 //!   with the other outputs: by device and inode when the file exists (so a hard link
@@ -8,12 +8,16 @@
 //! - [`Pending`] writes to a temporary file in the target's folder and renames it into
 //!   place on [`Pending::commit`]: a run that fails half-way leaves the target as it
 //!   was and no temporary file behind.
+//! - [`write`], [`write_reports`] and [`write_copy`] write the figure, the reports and
+//!   the annotated copy of a log through it.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use adp_log::{CopyOptions, DecisionEvent};
+use adp_replay::EpisodeReport;
 use anyhow::{Context, Result, bail};
 
 /// What identifies a file: device and inode on Unix, the canonical path elsewhere.
@@ -219,6 +223,44 @@ pub fn write(target: &Path, bytes: &[u8]) -> Result<()> {
         .write_all(bytes)
         .with_context(|| format!("cannot write {}", target.display()))?;
     pending.commit()
+}
+
+/// Writes `--report FILE`: one JSON object per input file, in the order given.
+///
+/// # Errors
+/// As [`Pending::create`] and [`Pending::commit`].
+pub fn write_reports(path: &Path, reports: &[EpisodeReport]) -> Result<()> {
+    let mut pending = Pending::create(path)?;
+    for r in reports {
+        serde_json::to_writer(pending.writer(), r)?;
+        pending.writer().write_all(b"\n")?;
+    }
+    pending.commit()
+}
+
+/// Writes `--write OUT.mcap`: the input log plus the replayed `decisions`, and says so on
+/// stderr.
+///
+/// # Errors
+/// When the input cannot be read or the output written (the target is left as it was).
+pub fn write_copy(input: &Path, output: &Path, decisions: Vec<DecisionEvent>) -> Result<()> {
+    let reader = File::open(input).with_context(|| format!("cannot open {}", input.display()))?;
+    let mut pending = Pending::create(output)?;
+    let Some(file) = pending.take() else {
+        bail!("cannot write {}", output.display());
+    };
+    let (file, report) =
+        adp_log::copy_with_decisions(reader, file, decisions, &CopyOptions::default())
+            .with_context(|| format!("cannot write {}", output.display()))?;
+    pending.commit_with(Some(file))?;
+    eprintln!(
+        "wrote {}: {} messages copied, {} replayed decisions on {}",
+        output.display(),
+        report.messages,
+        report.decisions,
+        CopyOptions::default().decision_topic
+    );
+    Ok(())
 }
 
 #[cfg(test)]

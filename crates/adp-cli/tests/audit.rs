@@ -207,6 +207,49 @@ fn another_preset_disagrees_and_the_metadata_says_which() {
     );
 }
 
+/// The audit's lines, as each way of running prints them: one file or several, a table
+/// or JSON Lines. The same lines everywhere, the config hint included.
+#[test]
+fn every_output_prints_the_same_audit_with_its_hint() {
+    let (e, decisions) = setup(36, 20);
+    let dir = TempDir::new("audit-same");
+    let log = log_with(&dir, &e, decisions);
+    let other = dir.file("other.mcap", &std::fs::read(&log).unwrap());
+    let other = other.to_str().unwrap();
+    let audit_of = |text: &str| -> String {
+        let start = text.find("audit  ").expect("an audit");
+        let end = text[start..]
+            .find("try --preset official")
+            .map(|i| start + i)
+            .expect("the config hint");
+        let line_end = text[end..].find('\n').map_or(text.len(), |i| end + i);
+        text[start..line_end].to_string()
+    };
+    let one_table = run(["replay", &log, "--preset", "official-avg"]);
+    let one_json = run(["replay", &log, "--preset", "official-avg", "--json"]);
+    let many_table = run(["replay", &log, other, "--preset", "official-avg", "-j", "1"]);
+    let many_json = run(["replay", &log, other, "--preset", "official-avg", "--json"]);
+    for r in [&one_table, &one_json, &many_table, &many_json] {
+        assert_eq!(r.code, 1, "{}{}", r.stdout, r.stderr);
+    }
+    let want = audit_of(&one_table.stdout);
+    assert!(
+        want.contains("MISMATCHES") && want.contains("likely cause"),
+        "{want}"
+    );
+    assert_eq!(audit_of(&one_json.stderr), want);
+    assert!(
+        many_table.stdout.contains(&format!("{log}:\n{want}")),
+        "{}",
+        many_table.stdout
+    );
+    assert!(
+        many_json.stderr.contains(&format!("{log}:\n{want}")),
+        "{}",
+        many_json.stderr
+    );
+}
+
 #[test]
 fn many_files_mismatch_wins_over_success() {
     let dir = TempDir::new("audit-many");

@@ -2,12 +2,12 @@
 //! once warm (a counting allocator).
 #![allow(clippy::unwrap_used)]
 
-use adp_cli::audit::{Audit, Logged, Replayed, Tolerance};
-use adp_cli::engine::{Engine, Input};
 use adp_cli::render::{csv, jsonl};
 use adp_core::Gate;
 use adp_core::config::Source;
 use adp_log::PoseEvent;
+use adp_replay::audit::{Audit, Logged, Replayed, Tolerance};
+use adp_replay::engine::{Engine, Input};
 
 #[global_allocator]
 static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;

@@ -12,7 +12,7 @@ use adp_log::path::FieldPath;
 use adp_log::ros2msg::MessageDefinition;
 use std::sync::Arc;
 
-use adp_cli::replay::{Ignore, Setup, Source, replay};
+use adp_replay::{Ignore, LogSource, ReplayOptions, replay};
 
 /// Config parsing: the bytes as TOML, as JSON (project and reference formats), and as a
 /// single override of each known key. Errors are fine; panics are not.
@@ -97,20 +97,20 @@ pub fn gate(data: &[u8]) {
     assert_eq!(back.window(), gate.window());
 }
 
-/// MCAP replay of arbitrary bytes through `adp-cli`'s replay path (read, choose the source
+/// MCAP replay of arbitrary bytes through `adp-replay`'s replay (read, choose the source
 /// of motion, window, gate, audit), with each preset's source of motion and ω = 8 for logs
 /// without chunks. Whatever the bytes, a report or an error, never a panic; a report's
 /// counts are consistent.
 pub fn mcap_replay(data: &[u8]) {
     let bytes: Arc<[u8]> = data.into();
     for preset in ["official", "paper"] {
-        let Ok(mut setup) = Setup::preset(preset) else {
+        let Ok(mut setup) = ReplayOptions::preset(preset) else {
             return;
         };
         setup.omega = Some(8);
         setup.read.read_size = 4096;
         setup.read.max_record_bytes = 1 << 20;
-        let Ok(report) = replay(&Source::Bytes(Arc::clone(&bytes)), &setup, &mut Ignore) else {
+        let Ok(report) = replay(&LogSource::Bytes(Arc::clone(&bytes)), &setup, &mut Ignore) else {
             continue;
         };
         let t = report.tally;

@@ -1,6 +1,6 @@
 //! `adp.replay` and `adp.Replay`: a log replayed through a gate and audited, by the same
-//! Rust code as `adp-cli replay` (`adp_cli::replay`, `adp_cli::commands::replay::plan`,
-//! `adp_cli::episode`).
+//! Rust code as `adp-cli replay` (the `adp-replay` library: `ReplayOptions`, `replay`,
+//! `episode`). A config's notes are raised as `adp.ConfigWarning`.
 //!
 //! The source is a path, `bytes` (or another buffer) or a binary file object; files and
 //! streams are read in bounded pieces, and the GIL is released while the log is read and
@@ -12,14 +12,13 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-use adp_cli::cli::{Format, ReplayArgs, TopicArgs};
-use adp_cli::commands::replay::{Plan, plan_with};
-use adp_cli::engine::Record;
-use adp_cli::episode::Report;
-use adp_cli::replay::{Observer, Opener, Source};
-use adp_core::config::Source as Mode;
+use adp_core::config::{Note, Source as Mode};
 use adp_core::{Config, State};
 use adp_log::Event;
+use adp_replay::{
+    Configured, EpisodeReport, GateChoice, LogSource, Observer, ObserverError, Opener, Record,
+    Records, ReplayError, ReplayOptions,
+};
 use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes, PyDict, PyList, PyString};
@@ -43,15 +42,15 @@ fn hold(held: &Held, e: PyErr) -> std::io::Error {
     std::io::Error::other(text)
 }
 
-/// Collects the decisions and checks for signals.
-struct Collect {
-    records: Vec<Record>,
+/// Collects the decisions ([`Records`]) and checks for signals now and then.
+struct Interruptible {
+    records: Records,
     events: u64,
     held: Held,
 }
 
-impl Observer for Collect {
-    fn event(&mut self, _event: &Event) -> anyhow::Result<()> {
+impl Observer for Interruptible {
+    fn event(&mut self, _event: &Event) -> Result<(), ObserverError> {
         self.events += 1;
         if self.events % SIGNAL_EVERY == 0 {
             if let Err(e) = Python::attach(|py| py.check_signals()) {
@@ -60,9 +59,8 @@ impl Observer for Collect {
         }
         Ok(())
     }
-    fn record(&mut self, record: &Record) -> anyhow::Result<()> {
-        self.records.push(*record);
-        Ok(())
+    fn record(&mut self, record: &Record) -> Result<(), ObserverError> {
+        self.records.record(record)
     }
 }
 
@@ -111,15 +109,15 @@ fn source_of(
     obj: &Bound<'_, PyAny>,
     label: Option<String>,
     held: &Held,
-) -> PyResult<(Source, String)> {
+) -> PyResult<(LogSource, String)> {
     let py = obj.py();
     if let Ok(b) = obj.cast::<PyBytes>() {
         let label = label.unwrap_or_else(|| "<bytes>".into());
-        return Ok((Source::Bytes(b.as_bytes().into()), label));
+        return Ok((LogSource::Bytes(b.as_bytes().into()), label));
     }
     if let Ok(b) = obj.cast::<PyByteArray>() {
         let label = label.unwrap_or_else(|| "<bytes>".into());
-        return Ok((Source::Bytes(b.to_vec().into()), label));
+        return Ok((LogSource::Bytes(b.to_vec().into()), label));
     }
     if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
         let path = py.import("os")?.call_method1("fspath", (obj,))?;
@@ -127,7 +125,7 @@ fn source_of(
             errors::input_type("source", "a bytes path is not supported; pass a str path")
         })?;
         let label = label.unwrap_or_else(|| path.display().to_string());
-        return Ok((Source::Path(path), label));
+        return Ok((LogSource::Path(path), label));
     }
     if let Ok(view) = obj.cast::<pyo3::types::PyMemoryView>() {
         let bytes = py
@@ -135,7 +133,7 @@ fn source_of(
             .call1((view,))?
             .cast_into::<PyBytes>()?;
         let label = label.unwrap_or_else(|| "<bytes>".into());
-        return Ok((Source::Bytes(bytes.as_bytes().into()), label));
+        return Ok((LogSource::Bytes(bytes.as_bytes().into()), label));
     }
     if obj.hasattr("read")? {
         let label = label.unwrap_or_else(|| {
@@ -181,7 +179,7 @@ fn source_of(
             Ok(Box::new(std::io::BufReader::with_capacity(1 << 20, reader)))
         };
         return Ok((
-            Source::Stream(Opener {
+            LogSource::Stream(Opener {
                 label: label.clone(),
                 open: Arc::new(open),
             }),
@@ -197,22 +195,35 @@ fn source_of(
     ))
 }
 
-/// An error of the replay as a Python exception: a config error of `adp_core` anywhere in
-/// its chain as `adp.ConfigError`, anything else as `fallback` (with the whole chain in
-/// the message, as `adp-cli` prints it).
-fn py_error(e: &anyhow::Error, fallback: fn(String) -> PyErr) -> PyErr {
-    let text = format!("{e:#}");
-    let config = e.chain().any(|c| {
-        matches!(
-            c.downcast_ref::<adp_core::Error>(),
-            Some(adp_core::Error::Config(_))
-        )
-    });
+/// An error of the replay as a Python exception: a config error as `adp.ConfigError`,
+/// anything else as `fallback`, with the whole chain in the message as `adp-cli` prints
+/// it (`label: what: why` when `label` is given).
+fn py_error(e: ReplayError, label: Option<&str>, fallback: fn(String) -> PyErr) -> PyErr {
+    let config = e.is_config();
+    let e = anyhow::Error::from(e);
+    let text = match label {
+        Some(label) => format!("{:#}", e.context(label.to_string())),
+        None => format!("{e:#}"),
+    };
     if config {
         ConfigError::new_err(text)
     } else {
         fallback(text)
     }
+}
+
+/// Raises each note of a config as an `adp.ConfigWarning`, attributed to the line that
+/// called `adp.replay` (an exception where the warnings filter makes it one).
+fn warn(py: Python<'_>, notes: &[Note]) -> PyResult<()> {
+    if notes.is_empty() {
+        return Ok(());
+    }
+    let category = py.import("adp._errors")?.getattr("ConfigWarning")?;
+    let warnings = py.import("warnings")?;
+    for note in notes {
+        warnings.call_method1("warn", (format!("config: {note}"), &category))?;
+    }
+    Ok(())
 }
 
 fn log_error(text: String) -> PyErr {
@@ -250,15 +261,15 @@ fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
     })
 }
 
-/// A config read already, and how to name it.
-type GivenConfig = (Config, String);
-
 /// The config keyword: a path, or a dict in the config file's format.
-fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenConfig>)> {
+fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<GateChoice> {
     if let Ok(dict) = obj.cast::<PyDict>() {
         let map = convert::dict_to_json(dict, "config")?;
         let config = errors::core(Config::from_json_map(map))?;
-        return Ok((None, Some((config, "config (dict)".into()))));
+        return Ok(GateChoice::Given {
+            config,
+            label: "config (dict)".into(),
+        });
     }
     let path = obj
         .py()
@@ -276,7 +287,7 @@ fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenC
     let path: PathBuf = path.extract().map_err(|_| {
         errors::input_type("config", "a bytes path is not supported; pass a str path")
     })?;
-    Ok((Some(path), None))
+    Ok(GateChoice::File(path))
 }
 
 /// Replays a log through a gate and audits the decisions it holds, as `adp-cli replay`
@@ -290,7 +301,8 @@ fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenC
 /// Damage does not raise: what was intact is replayed and `report["ending"]` says how the
 /// file ended. Raises `adp.LogError` when nothing can be replayed (not an MCAP log, no
 /// chunks or poses, no window closed), `adp.ConfigError` for a bad preset or config, and
-/// `adp.InvalidValueError` for other bad settings.
+/// `adp.InvalidValueError` for other bad settings; a config's keys read without effect
+/// (or read specially) are `adp.ConfigWarning`s.
 #[pyfunction]
 #[pyo3(signature = (
     source, *, preset = "official", config = None, mode = None, omega = None,
@@ -333,52 +345,49 @@ pub fn replay(
     if omega == Some(0) {
         return Err(errors::value("omega", "must be at least 1"));
     }
-    let (config_path, config_given) = match config.filter(|c| !c.is_none()) {
+    let choice = match config.filter(|c| !c.is_none()) {
         Some(c) => config_of(c)?,
-        None => (None, None),
+        None => GateChoice::Preset(preset.to_string()),
     };
-    let args = ReplayArgs {
-        files: vec![PathBuf::from(&label)],
-        preset: preset.to_string(),
-        config: config_path,
-        mode,
-        omega,
-        topics: TopicArgs {
-            actions_topic,
-            pose_topic,
-            decision_topic,
-            field: fields(field)?,
-        },
-        format: Format::Json,
-        json: false,
-        csv: false,
-        plot: None,
-        write: None,
-        model: model.to_string(),
-        ratio,
-        tolerance,
-        no_audit,
-        strict: false,
-        report: None,
-        jobs: None,
-    };
-    let plan: Plan = plan_with(&args, config_given).map_err(|e| py_error(&e, value_error))?;
-    let mut collect = Collect {
-        records: Vec::new(),
+    let Configured { mut options, notes } =
+        ReplayOptions::configure(choice).map_err(|e| py_error(e, None, value_error))?;
+    warn(py, &notes)?;
+    options.cost.model = model.to_string();
+    if let Some(ratio) = ratio {
+        options.cost.ratio = ratio;
+    }
+    options.tolerance.rel = tolerance;
+    options
+        .check()
+        .map_err(|e| py_error(e, None, value_error))?;
+    options.omega = omega
+        .map(|w| usize::try_from(w).map_err(|_| errors::value("omega", "is too large")))
+        .transpose()?;
+    options.read.actions_topic = actions_topic;
+    options.read.pose_topic = pose_topic;
+    options.read.decision_topic = decision_topic;
+    for f in fields(field)? {
+        options
+            .add_field(&f)
+            .map_err(|e| py_error(e, None, value_error))?;
+    }
+    options.mode = mode;
+    options.audit = !no_audit;
+    let mut observer = Interruptible {
+        records: Records::default(),
         events: 0,
         held: Arc::clone(&held),
     };
-    let result = py.detach(|| adp_cli::replay::replay(&source, &plan.setup, &mut collect));
+    let result = py.detach(|| adp_replay::replay(&source, &options, &mut observer));
     if let Some(e) = held.lock().ok().and_then(|mut h| h.take()) {
         return Err(e);
     }
-    let file = result.map_err(|e| py_error(&e.context(label.clone()), log_error))?;
-    let report = plan.report(&label, &file);
-    let initial = file.initial;
+    let file = result.map_err(|e| py_error(e, Some(&label), log_error))?;
+    let report = options.report(&label, &file);
     Ok(PyReplay {
-        records: collect.records,
+        records: observer.records.0,
         report,
-        initial,
+        initial: file.initial,
     })
 }
 
@@ -386,7 +395,7 @@ pub fn replay(
 #[pyclass(frozen, module = "adp", name = "Replay")]
 pub struct PyReplay {
     records: Vec<Record>,
-    report: Report,
+    report: EpisodeReport,
     initial: State,
 }
 
@@ -607,7 +616,7 @@ impl PyReplay {
 /// `path` with outcome `failed` and `error`.
 #[pyfunction]
 pub fn failed_report<'py>(py: Python<'py>, path: &str, error: &str) -> PyResult<Bound<'py, PyAny>> {
-    let value = serde_json::to_value(Report::failed(path, error))
+    let value = serde_json::to_value(EpisodeReport::failed(path, error))
         .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
     convert::json_to_py(py, &value)
 }
@@ -624,13 +633,13 @@ pub fn task_totals<'py>(
     let mut rows = Vec::new();
     for (i, item) in episodes.try_iter()?.enumerate() {
         let value = convert::py_to_json(&item?, "episodes")?;
-        let row: adp_cli::episode::Episode = serde_json::from_value(value)
+        let row: adp_replay::Episode = serde_json::from_value(value)
             .map_err(|e| errors::value("episodes", format!("row {i}: {e}")))?;
         rows.push(row);
     }
-    let totals = adp_cli::episode::totals(&rows);
+    let totals = adp_replay::episode::totals(&rows);
     let mut value = serde_json::to_value(totals)
         .map_err(|e| errors::value("totals", format!("does not serialise: {e}")))?;
-    value["table"] = adp_cli::episode::totals_table(&rows).into();
+    value["table"] = adp_replay::episode::totals_table(&rows).into();
     convert::json_to_py(py, &value)
 }

@@ -7,16 +7,16 @@ use std::io::Write;
 use adp_log::{ChannelUse, EndReason, Ending, ReadReport};
 use anyhow::{Context, Result, bail};
 
+use adp_replay::source::refuse_directory;
+use adp_replay::{Integrity, Outcome};
+
 use crate::cli::InspectArgs;
-use crate::commands::read_options;
-use crate::outcome::Outcome;
-use crate::replay::Integrity;
 
 /// Runs the command.
 pub fn run(args: &InspectArgs) -> Result<Outcome> {
-    let options = read_options(&args.topics)?;
+    let options = args.topics.read_options()?;
     if let Ok(file) = std::fs::File::open(&args.file) {
-        crate::commands::refuse_directory(&args.file, &file)?;
+        refuse_directory(&args.file, &file)?;
     }
     let report = adp_log::inspect(&args.file, &options)
         .with_context(|| format!("cannot inspect {}", args.file.display()))?;

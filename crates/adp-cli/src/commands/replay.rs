@@ -1,232 +1,59 @@
 //! `adp-cli replay FILE...`: the gate over each log, its decisions as a table, JSON Lines
 //! or CSV, the audit against run-time decisions, and optionally a figure and an annotated
 //! copy of the log.
+//!
+//! Orchestration only: the replay itself is `adp_replay`'s, the output is
+//! [`render`](crate::render)'s, the files are [`output`](crate::output)'s.
 
-use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use adp_core::Config;
-use adp_log::{CopyOptions, DecisionEvent, Event, LoggedDecision};
+use adp_replay::{
+    Configured, EpisodeReport, FileReport, GateChoice, LogDecisions, LogSource, Outcome,
+    ReplayOptions, Tee, replay_with_progress,
+};
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 
-use crate::audit::Tolerance;
 use crate::cli::{Format, ReplayArgs};
-use crate::commands::read_options;
-use crate::cost::{self, Estimate};
-use crate::engine::Record;
-use crate::episode::{self, Report, outcome};
-use crate::outcome::Outcome;
-use crate::output::{self, Named, Pending};
-use crate::render::csv::{self, Csv};
-use crate::render::jsonl::JsonLines;
+use crate::output::{self, Named};
+use crate::progress::Bar;
+use crate::render::diagnostics::diagnostics;
 use crate::render::summary::{self, FileRow};
 use crate::render::svg::{self, PlotData};
-use crate::render::table::Table;
-use crate::replay::{self, FileReport, Integrity, Observer, Setup, Source, Start};
+use crate::render::{Renderer, csv};
 
-/// Several observers in one.
-struct Tee<'a> {
-    parts: Vec<&'a mut dyn Observer>,
-}
-
-impl Observer for Tee<'_> {
-    fn start(&mut self, start: &Start<'_>) -> Result<()> {
-        self.parts.iter_mut().try_for_each(|p| p.start(start))
-    }
-    fn event(&mut self, event: &Event) -> Result<()> {
-        self.parts.iter_mut().try_for_each(|p| p.event(event))
-    }
-    fn record(&mut self, record: &Record) -> Result<()> {
-        self.parts.iter_mut().try_for_each(|p| p.record(record))
-    }
-}
-
-/// The decisions' renderer of a one-file run.
-enum Renderer<W: Write> {
-    Table(Table<W>),
-    Json(JsonLines<W>),
-    Csv(Csv<W>),
-}
-
-impl<W: Write> Observer for Renderer<W> {
-    fn start(&mut self, start: &Start<'_>) -> Result<()> {
-        match self {
-            Renderer::Table(t) => t.start(start),
-            Renderer::Json(j) => j.start(start),
-            Renderer::Csv(c) => c.start(start),
-        }
-    }
-    fn record(&mut self, record: &Record) -> Result<()> {
-        match self {
-            Renderer::Table(t) => t.record(record),
-            Renderer::Json(j) => j.record(record),
-            Renderer::Csv(c) => c.record(record),
-        }
-    }
-}
-
-/// Collects replayed decisions as the log format stores them (for `--write`).
-#[derive(Default)]
-struct Collect {
-    decisions: Vec<DecisionEvent>,
-}
-
-impl Observer for Collect {
-    fn record(&mut self, record: &Record) -> Result<()> {
-        self.decisions.push(DecisionEvent {
-            log_time: record.log_time,
-            decision: LoggedDecision::from(&record.decision),
-        });
-        Ok(())
-    }
-}
-
-/// Everything that holds for every file of a run.
-pub struct Plan {
-    /// How each file is replayed.
-    pub setup: Setup,
-    format: Format,
-    /// The model of the FLOPs estimate.
-    pub model: String,
-    /// Its keep ratio ρ.
-    pub ratio: f64,
-}
-
-impl Plan {
-    /// The FLOPs estimate at pruned share `gamma`.
-    pub fn estimate(&self, gamma: f64) -> Option<Estimate> {
-        cost::estimate(&self.model, self.ratio, gamma).ok()
-    }
-
-    /// The [`Report`] of a replayed file.
-    pub fn report(&self, label: &str, report: &FileReport) -> Report {
-        let estimate = report.tally.pruned_share().and_then(|g| self.estimate(g));
-        Report::of(label, report, estimate.as_ref())
-    }
-}
-
-/// The plan of a run: the gate (preset or config file, whose notes go to stderr), the
+/// The options of a run: the gate (preset or config file, whose notes go to stderr), the
 /// source of motion, topics, audit and FLOPs settings, all checked before any file is read.
-pub fn plan(args: &ReplayArgs) -> Result<Plan> {
-    plan_with(args, None)
-}
-
-/// [`plan`] with a config already read (and how to name it), in place of `--config` and
-/// `--preset`.
-pub fn plan_with(args: &ReplayArgs, config: Option<(Config, String)>) -> Result<Plan> {
-    let (config, label) = match (config, &args.config) {
-        (Some(given), _) => given,
-        (None, Some(path)) => (
-            Config::from_path(path)?,
-            format!("config {}", path.display()),
-        ),
-        (None, None) => (
-            Config {
-                gate: adp_core::GateConfig::preset(&args.preset)?,
-                ..Config::default()
-            },
-            format!("{} preset", args.preset),
-        ),
+pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
+    let choice = match &args.config {
+        Some(path) => GateChoice::File(path.clone()),
+        None => GateChoice::Preset(args.preset.clone()),
     };
-    for note in &config.notes {
+    let Configured { mut options, notes } = ReplayOptions::configure(choice)?;
+    for note in &notes {
         eprintln!("warning: config: {note}");
     }
-    let ratio = args.ratio.unwrap_or(config.selector.ratio);
-    cost::check(&args.model, ratio)?;
-    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
-        bail!(
-            "--tolerance must be a non-negative number, got {}",
-            args.tolerance
-        );
+    options.cost.model = args.model.clone();
+    if let Some(ratio) = args.ratio {
+        options.cost.ratio = ratio;
     }
-    let omega = match args.omega {
+    options.tolerance.rel = args.tolerance;
+    options.check()?;
+    options.omega = match args.omega {
         Some(w) => Some(usize::try_from(w).context("--omega is too large")?),
         None => None,
     };
-    let setup = Setup {
-        gate: config.gate,
-        gate_label: label,
-        mode: args.mode,
-        omega,
-        read: read_options(&args.topics)?,
-        audit: !args.no_audit,
-        strict: args.strict,
-        tolerance: Tolerance {
-            rel: args.tolerance,
-            ..Tolerance::default()
-        },
-    };
-    Ok(Plan {
-        setup,
-        format: args.output_format(),
-        model: args.model.clone(),
-        ratio,
-    })
+    options.read = args.topics.read_options()?;
+    options.mode = args.mode;
+    options.audit = !args.no_audit;
+    options.strict = args.strict;
+    Ok(options)
 }
-
-/// Diagnostics of one file for stderr: where damaged data ended, the reader's notes.
-fn diagnostics(label: &str, report: &FileReport) -> String {
-    let mut s = String::new();
-    match &report.integrity {
-        Integrity::Intact => {}
-        Integrity::DataIntact(why) => s.push_str(&format!(
-            "warning: {label}: every message was read, but {why}\n"
-        )),
-        Integrity::Damaged(why) => s.push_str(&format!(
-            "warning: {label}: damaged, replayed what was intact: {why}\n"
-        )),
-    }
-    for u in &report.read.undecodable {
-        let what = match u.role {
-            adp_log::Role::Actions if report.poses_only.is_none() => {
-                ", each replayed as an invalid_input window"
-            }
-            _ => "",
-        };
-        s.push_str(&format!(
-            "warning: {label}: {} message(s) on {} ({}) could not be decoded{what}, the first \
-             at log time {} ns: {}\n",
-            u.count,
-            u.topic,
-            u.role,
-            u.first_log_time,
-            adp_core::error::brief(&u.cause)
-        ));
-    }
-    for n in &report.read.notes {
-        s.push_str(&format!("note: {label}: {n}\n"));
-    }
-    if report.read.out_of_order > 0 {
-        s.push_str(&format!(
-            "note: {label}: {} events came out of log-time order\n",
-            report.read.out_of_order
-        ));
-    }
-    s
-}
-
-fn progress_bar(total: u64) -> Option<ProgressBar> {
-    if !std::io::stderr().is_terminal() {
-        return None;
-    }
-    let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
-    if let Ok(style) = ProgressStyle::with_template(
-        "{spinner} {bar:40} {bytes}/{total_bytes} {bytes_per_sec} eta {eta} {msg}",
-    ) {
-        bar.set_style(style);
-    }
-    Some(bar)
-}
-
-/// Bytes above which one file gets a progress bar on a terminal.
-const BAR_BYTES: u64 = 64 << 20;
 
 /// Runs the command.
 pub fn run(args: &ReplayArgs) -> Result<Outcome> {
-    let plan = plan(args)?;
+    let options = options(args)?;
     let mut inputs: Vec<Named<'_>> = args
         .files
         .iter()
@@ -257,57 +84,38 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
                 args.files.len()
             );
         }
-        return many(args, &plan);
+        return many(args, &options);
     }
-    one(args, &plan, &args.files[0])
+    one(args, &options, &args.files[0])
 }
 
-fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
+fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcome> {
     let label = path.display().to_string();
-    let stdout = std::io::stdout().lock();
-    let mut out = BufWriter::with_capacity(1 << 16, stdout);
+    let format = args.output_format();
+    let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
     let mut plot = args.plot.as_ref().map(|_| PlotData::new());
-    let mut collect = args.write.as_ref().map(|_| Collect::default());
-    let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    let bar = if size >= BAR_BYTES {
-        progress_bar(size)
-    } else {
-        None
-    };
-    let source = Source::Path(path.to_path_buf());
+    let mut copy = args.write.as_ref().map(|_| LogDecisions::default());
+    let bar = Bar::over_file(path);
     let report = {
-        let mut renderer = match plan.format {
-            Format::Table => Renderer::Table(Table::new(&mut out)),
-            Format::Json => Renderer::Json(JsonLines::new(&mut out, None)),
-            Format::Csv => Renderer::Csv(Csv::new(&mut out, None, true)),
-        };
-        let mut parts: Vec<&mut dyn Observer> = vec![&mut renderer];
-        if let Some(p) = plot.as_mut() {
-            parts.push(p);
-        }
-        if let Some(c) = collect.as_mut() {
-            parts.push(c);
-        }
-        let mut tee = Tee { parts };
-        replay::replay_with_progress(&source, &plan.setup, &mut tee, bar.as_ref())
+        let mut renderer = Renderer::new(format, &mut out, None);
+        let mut tee = Tee::new()
+            .with(&mut renderer)
+            .with_some(plot.as_mut())
+            .with_some(copy.as_mut());
+        let source = LogSource::Path(path.to_path_buf());
+        replay_with_progress(&source, options, &mut tee, bar.progress().as_deref())
             .with_context(|| label.clone())?
     };
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    let estimate = report.tally.pruned_share().and_then(|g| plan.estimate(g));
-    match plan.format {
+    bar.finish();
+    match format {
         Format::Table => {
+            let estimate = report
+                .tally
+                .pruned_share()
+                .and_then(|g| options.estimate(g));
             out.write_all(summary::file_summary(&report, estimate.as_ref()).as_bytes())?;
         }
-        Format::Json | Format::Csv => {
-            if let Some(a) = &report.audit {
-                eprint!("{}", summary::audit_text(a));
-                if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
-                    eprintln!("  note: {hint}");
-                }
-            }
-        }
+        Format::Json | Format::Csv => eprint!("{}", summary::audit(&report)),
     }
     out.flush()?;
     eprint!("{}", diagnostics(&label, &report));
@@ -315,43 +123,13 @@ fn one(args: &ReplayArgs, plan: &Plan, path: &Path) -> Result<Outcome> {
         output::write(path_svg, svg::render(p).as_bytes())?;
         eprintln!("wrote {}", path_svg.display());
     }
-    if let (Some(out_path), Some(c)) = (&args.write, collect) {
-        write_copy(path, out_path, c.decisions)?;
+    if let (Some(out_path), Some(c)) = (&args.write, copy) {
+        output::write_copy(path, out_path, c.0)?;
     }
     if let Some(report_path) = &args.report {
-        write_reports(report_path, &[plan.report(&label, &report)])?;
+        output::write_reports(report_path, &[options.report(&label, &report)])?;
     }
-    Ok(outcome(&report))
-}
-
-/// Writes `--report FILE`: one JSON object per input file, in the order given.
-fn write_reports(path: &Path, reports: &[Report]) -> Result<()> {
-    let mut pending = Pending::create(path)?;
-    for r in reports {
-        serde_json::to_writer(pending.writer(), r)?;
-        pending.writer().write_all(b"\n")?;
-    }
-    pending.commit()
-}
-
-fn write_copy(input: &Path, output: &Path, decisions: Vec<DecisionEvent>) -> Result<()> {
-    let reader = File::open(input).with_context(|| format!("cannot open {}", input.display()))?;
-    let mut pending = Pending::create(output)?;
-    let Some(file) = pending.take() else {
-        bail!("cannot write {}", output.display());
-    };
-    let (file, report) =
-        adp_log::copy_with_decisions(reader, file, decisions, &CopyOptions::default())
-            .with_context(|| format!("cannot write {}", output.display()))?;
-    pending.commit_with(Some(file))?;
-    eprintln!(
-        "wrote {}: {} messages copied, {} replayed decisions on {}",
-        output.display(),
-        report.messages,
-        report.decisions,
-        CopyOptions::default().decision_topic
-    );
-    Ok(())
+    Ok(report.outcome())
 }
 
 /// One file of a multi-file run.
@@ -362,13 +140,21 @@ struct Done {
     stderr: String,
 }
 
-fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
+/// One file's audit when it disagrees, under the file's name.
+fn disagreement(label: &str, report: &FileReport) -> Option<String> {
+    let a = report.audit.as_ref()?;
+    (!a.agrees()).then(|| format!("{label}:\n{}", summary::audit(report)))
+}
+
+fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
+    let format = args.output_format();
     let total: u64 = args
         .files
         .iter()
         .map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0))
         .sum();
-    let bar = progress_bar(total);
+    let bar = Bar::over(total);
+    let progress = bar.progress();
     let pool = {
         let mut b = rayon::ThreadPoolBuilder::new();
         if let Some(j) = args.jobs {
@@ -376,38 +162,22 @@ fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
         }
         b.build().context("cannot start worker threads")?
     };
-    let several = Some(());
     let done: Vec<Done> = pool.install(|| {
         args.files
             .par_iter()
             .map(|path| {
                 let label = path.display().to_string();
-                let file = several.map(|_| label.clone());
                 let mut rendered = Vec::new();
-                let source = Source::Path(path.clone());
-                let result = match plan.format {
-                    Format::Table => replay::replay_with_progress(
-                        &source,
-                        &plan.setup,
-                        &mut replay::Ignore,
-                        bar.as_ref(),
-                    ),
-                    Format::Json => {
-                        let mut o = JsonLines::new(&mut rendered, file);
-                        replay::replay_with_progress(&source, &plan.setup, &mut o, bar.as_ref())
-                    }
-                    Format::Csv => {
-                        let mut o = Csv::new(&mut rendered, file, false);
-                        replay::replay_with_progress(&source, &plan.setup, &mut o, bar.as_ref())
-                    }
-                };
+                let mut renderer = Renderer::new(format, &mut rendered, Some(label.clone()));
+                let source = LogSource::Path(path.clone());
+                let result =
+                    replay_with_progress(&source, options, &mut renderer, progress.as_deref());
+                drop(renderer);
                 let stderr = match &result {
                     Ok(r) => {
                         let mut s = diagnostics(&label, r);
-                        if plan.format != Format::Table {
-                            if let Some(a) = r.audit.as_ref().filter(|a| !a.agrees()) {
-                                s.push_str(&format!("{label}:\n{}", summary::audit_text(a)));
-                            }
+                        if format != Format::Table {
+                            s.push_str(&disagreement(&label, r).unwrap_or_default());
                         }
                         s
                     }
@@ -415,46 +185,43 @@ fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
                 };
                 Done {
                     label,
-                    result: result.map_err(|e| format!("{e:#}")),
+                    result: result.map_err(|e| format!("{:#}", anyhow::Error::from(e))),
                     rendered,
                     stderr,
                 }
             })
             .collect()
     });
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
-    let reports: Vec<Report> = done
+    bar.finish();
+    let reports: Vec<EpisodeReport> = done
         .iter()
         .map(|d| match &d.result {
-            Ok(r) => plan.report(&d.label, r),
-            Err(e) => Report::failed(&d.label, e),
+            Ok(r) => options.report(&d.label, r),
+            Err(e) => EpisodeReport::failed(&d.label, e),
         })
         .collect();
     if let Some(report_path) = &args.report {
-        write_reports(report_path, &reports)?;
+        output::write_reports(report_path, &reports)?;
     }
-    let stdout = std::io::stdout().lock();
-    let mut out = BufWriter::new(stdout);
-    if plan.format == Format::Csv {
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    if format == Format::Csv {
         writeln!(out, "{}", csv::header(true))?;
     }
-    let mut outcome_all = Outcome::Success;
+    let mut outcome = Outcome::Success;
     for d in &done {
         eprint!("{}", d.stderr);
         match &d.result {
-            Ok(r) => outcome_all = outcome_all.worst(outcome(r)),
+            Ok(r) => outcome = outcome.worst(r.outcome()),
             Err(e) => {
-                outcome_all = outcome_all.worst(Outcome::Failed);
-                if plan.format != Format::Table {
+                outcome = outcome.worst(Outcome::Failed);
+                if format != Format::Table {
                     eprintln!("error: {}: {e}", d.label);
                 }
             }
         }
         out.write_all(&d.rendered)?;
     }
-    if plan.format == Format::Table {
+    if format == Format::Table {
         let rows: Vec<FileRow<'_>> = done
             .iter()
             .map(|d| FileRow {
@@ -462,28 +229,19 @@ fn many(args: &ReplayArgs, plan: &Plan) -> Result<Outcome> {
                 result: d.result.as_ref().map_err(Clone::clone),
             })
             .collect();
-        out.write_all(summary::files_table(&rows, &|g| plan.estimate(g)).as_bytes())?;
-        if let Some(e) = plan.estimate(0.0) {
-            writeln!(
-                out,
-                "saved: FLOPs share saved on {} at ρ = {} (k = {} of {}); assumes {}",
-                e.model,
-                e.ratio,
-                e.kept,
-                e.vision,
-                cost::ASSUMES
-            )?;
-        }
         let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();
-        write!(out, "\n{}", episode::totals_table(&episodes))?;
+        out.write_all(summary::files_summary(&rows, &episodes, options).as_bytes())?;
         for d in &done {
-            if let Ok(r) = &d.result {
-                if let Some(a) = r.audit.as_ref().filter(|a| !a.agrees()) {
-                    write!(out, "\n{}:\n{}", d.label, summary::audit_text(a))?;
-                }
+            if let Some(text) = d
+                .result
+                .as_ref()
+                .ok()
+                .and_then(|r| disagreement(&d.label, r))
+            {
+                write!(out, "\n{text}")?;
             }
         }
     }
     out.flush()?;
-    Ok(outcome_all)
+    Ok(outcome)
 }

@@ -5,10 +5,7 @@
 use std::io::Write;
 
 use adp_core::Thresholds;
-use anyhow::Result;
-
-use crate::engine::Record;
-use crate::replay::Observer;
+use adp_replay::{Observer, ObserverError, Record};
 
 /// The header row's columns (without a `file` column).
 pub fn columns() -> Vec<&'static str> {
@@ -43,7 +40,7 @@ fn put(out: &mut impl Write, v: Option<f64>) -> std::io::Result<()> {
 
 /// One record as a CSV row (with a leading file column when `file` is given). Writes
 /// straight to `out`, allocating nothing.
-pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> Result<()> {
+pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> std::io::Result<()> {
     let d = &record.decision;
     if let Some(f) = file {
         write!(out, "{},", field(f))?;
@@ -101,12 +98,12 @@ pub fn header(with_file: bool) -> String {
 }
 
 impl<W: Write> Observer for Csv<W> {
-    fn record(&mut self, record: &Record) -> Result<()> {
+    fn record(&mut self, record: &Record) -> Result<(), ObserverError> {
         if self.header {
             self.header = false;
             writeln!(self.out, "{}", header(self.file.is_some()))?;
         }
-        write_row(&mut self.out, record, self.file.as_deref())
+        Ok(write_row(&mut self.out, record, self.file.as_deref())?)
     }
 }
 

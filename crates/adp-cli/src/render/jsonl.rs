@@ -6,11 +6,8 @@
 use std::io::Write;
 
 use adp_core::{Reason, State, Thresholds};
-use anyhow::Result;
+use adp_replay::{Observer, ObserverError, Record};
 use serde::Serialize;
-
-use crate::engine::Record;
-use crate::replay::Observer;
 
 /// One line's object.
 #[derive(Debug, Serialize)]
@@ -58,10 +55,13 @@ impl<'a> Line<'a> {
 }
 
 /// Writes one record as a JSON line.
-pub fn write_line(out: &mut impl Write, record: &Record, file: Option<&str>) -> Result<()> {
+pub fn write_line(
+    out: &mut impl Write,
+    record: &Record,
+    file: Option<&str>,
+) -> std::io::Result<()> {
     serde_json::to_writer(&mut *out, &Line::of(record, file))?;
-    out.write_all(b"\n")?;
-    Ok(())
+    out.write_all(b"\n")
 }
 
 /// An observer that writes JSON Lines.
@@ -83,8 +83,8 @@ impl<W: Write> JsonLines<W> {
 }
 
 impl<W: Write> Observer for JsonLines<W> {
-    fn record(&mut self, record: &Record) -> Result<()> {
-        write_line(&mut self.out, record, self.file.as_deref())
+    fn record(&mut self, record: &Record) -> Result<(), ObserverError> {
+        Ok(write_line(&mut self.out, record, self.file.as_deref())?)
     }
 }
 

@@ -3,11 +3,12 @@
 
 use std::fmt::Write as _;
 
-use crate::audit::{self, Kind, Mismatch};
-use crate::cost::{ASSUMES, Estimate};
-use crate::engine::Tally;
-use crate::render::opt;
-use crate::replay::{FileReport, Integrity};
+use adp_replay::audit::{AuditReport, Kind, Mismatch};
+use adp_replay::cost::{ASSUMES, Estimate};
+use adp_replay::episode::{self, Episode};
+use adp_replay::{FileReport, Integrity, ReplayOptions, Tally};
+
+use crate::render::number::opt;
 
 /// `12 of 32 (0.375)` style pruned share.
 fn share(t: &Tally) -> String {
@@ -57,12 +58,7 @@ pub fn file_summary(report: &FileReport, estimate: Option<&Estimate>) -> String 
         }
     }
     match &report.audit {
-        Some(a) => {
-            s.push_str(&audit_text(a));
-            if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
-                let _ = writeln!(s, "  note: {hint}");
-            }
-        }
+        Some(_) => s.push_str(&audit(report)),
         None if report.read.events.decisions == 0 => {
             let _ = writeln!(s, "audit         the log holds no run-time decisions");
         }
@@ -121,8 +117,21 @@ pub fn mismatch_line(m: &Mismatch) -> String {
     }
 }
 
+/// A file's audit, as every output prints it: [`audit_text`], then, when it disagrees and
+/// the log's metadata names another gate, what to try instead. Empty without an audit.
+pub fn audit(report: &FileReport) -> String {
+    let Some(a) = &report.audit else {
+        return String::new();
+    };
+    let mut s = audit_text(a);
+    if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
+        let _ = writeln!(s, "  note: {hint}");
+    }
+    s
+}
+
 /// The audit's findings: counts, each mismatch, the first divergence and its likely cause.
-pub fn audit_text(a: &audit::Report) -> String {
+pub fn audit_text(a: &AuditReport) -> String {
     let mut s = String::new();
     let mut extras = Vec::new();
     if a.unlogged_tail > 0 {
@@ -271,5 +280,24 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
         mismatched,
         damaged
     );
+    s
+}
+
+/// What a table run of several files prints after its files: [`files_table`], the
+/// estimate's assumptions, and the totals per task.
+pub fn files_summary(
+    rows: &[FileRow<'_>],
+    episodes: &[Episode],
+    options: &ReplayOptions,
+) -> String {
+    let mut s = files_table(rows, &|g| options.estimate(g));
+    if let Some(e) = options.estimate(0.0) {
+        let _ = writeln!(
+            s,
+            "saved: FLOPs share saved on {} at ρ = {} (k = {} of {}); assumes {ASSUMES}",
+            e.model, e.ratio, e.kept, e.vision
+        );
+    }
+    let _ = write!(s, "\n{}", episode::totals_table(episodes));
     s
 }

@@ -17,10 +17,7 @@ use std::fmt::Write as _;
 
 use adp_core::{Reason, State, Thresholds};
 use adp_log::Event;
-use anyhow::Result;
-
-use crate::engine::Record;
-use crate::replay::{Observer, Start};
+use adp_replay::{Observer, ObserverError, Record, Start};
 
 /// One closed window: its δ and what it was compared with, and the decision it led to.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -91,7 +88,7 @@ impl PlotData {
 }
 
 impl Observer for PlotData {
-    fn start(&mut self, start: &Start<'_>) -> Result<()> {
+    fn start(&mut self, start: &Start<'_>) -> Result<(), ObserverError> {
         let name = std::path::Path::new(start.label)
             .file_name()
             .map(|f| f.to_string_lossy().into_owned())
@@ -105,7 +102,7 @@ impl Observer for PlotData {
         Ok(())
     }
 
-    fn event(&mut self, event: &Event) -> Result<()> {
+    fn event(&mut self, event: &Event) -> Result<(), ObserverError> {
         match event {
             Event::Chunk(c) => {
                 self.chunks += 1;
@@ -151,7 +148,7 @@ impl Observer for PlotData {
         Ok(())
     }
 
-    fn record(&mut self, record: &Record) -> Result<()> {
+    fn record(&mut self, record: &Record) -> Result<(), ObserverError> {
         let d = &record.decision;
         self.windows.push(WindowMark {
             window: d.closed_window(),

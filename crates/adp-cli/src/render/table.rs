@@ -5,13 +5,10 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
-use anyhow::Result;
-
 use adp_core::config::Source;
+use adp_replay::{Observer, ObserverError, Record, Start};
 
-use crate::engine::Record;
-use crate::render::opt;
-use crate::replay::{Observer, Start};
+use crate::render::number::opt;
 
 /// Decimals of δ and thresholds (metres: micrometre resolution).
 pub const DIGITS: usize = 6;
@@ -111,7 +108,7 @@ impl<W: Write> Table<W> {
 }
 
 impl<W: Write> Observer for Table<W> {
-    fn start(&mut self, start: &Start<'_>) -> Result<()> {
+    fn start(&mut self, start: &Start<'_>) -> Result<(), ObserverError> {
         self.columns = start.gate.rule().thresholds();
         self.t0 = start.first_time.unwrap_or(0);
         self.pending = Some(format!(
@@ -122,7 +119,7 @@ impl<W: Write> Observer for Table<W> {
         Ok(())
     }
 
-    fn record(&mut self, record: &Record) -> Result<()> {
+    fn record(&mut self, record: &Record) -> Result<(), ObserverError> {
         if let Some(h) = self.pending.take() {
             self.out.write_all(h.as_bytes())?;
         }

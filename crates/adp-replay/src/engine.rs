@@ -26,7 +26,8 @@ use adp_core::config::Source;
 use adp_core::{Decision, Gate};
 pub use adp_log::Input;
 use adp_log::{Opening, PoseEvent, WindowEnd, WindowSink, Windower, Windowing};
-use anyhow::{Context, Result};
+
+use crate::error::{ReplayError, Result};
 
 /// A decision with the log time at which it was made: the time of the last message it
 /// depends on (the closed window's chunk in commanded mode, its last pose in observed mode).
@@ -167,12 +168,15 @@ impl Feed {
     fn observe(&mut self, pose: &PoseEvent) -> Result<()> {
         self.gate
             .observe(pose.position, pose.orientation)
-            .context("the gate refused a pose")
+            .map_err(|source| ReplayError::Refused {
+                what: "pose",
+                source,
+            })
     }
 }
 
 impl WindowSink for Feed {
-    type Error = anyhow::Error;
+    type Error = ReplayError;
 
     fn open(&mut self, w: &Opening<'_>) -> Result<()> {
         // The window runs in the state the gate holds now.
@@ -194,7 +198,10 @@ impl WindowSink for Feed {
         } else {
             self.gate
                 .step(actions.as_flattened())
-                .context("the gate refused a chunk")?
+                .map_err(|source| ReplayError::Refused {
+                    what: "chunk",
+                    source,
+                })?
         };
         self.tally_decision(&decision);
         self.record = Some(Record {

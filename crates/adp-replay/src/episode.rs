@@ -1,6 +1,6 @@
 //! One replayed episode as a row of a fleet's table, and the totals per task.
 //!
-//! A [`Report`] is what `adp-cli replay --report FILE` writes (one JSON object per input
+//! An [`EpisodeReport`] is what `adp-cli replay --report FILE` writes (one JSON object per input
 //! file) and what `adp.replay(...).report` holds in Python: the [`Episode`] row (counts,
 //! γ, the FLOPs estimate, the audit's verdict and first divergence, how the file ended),
 //! plus the details behind it (what was skipped and why, the mismatches, the reader's
@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::audit::{self, Kind};
 use crate::cost::{self, Estimate};
 use crate::outcome::Outcome;
-use crate::replay::{FileReport, Integrity};
+use crate::report::{FileReport, Integrity};
 
 /// The metadata key naming an episode's task.
 pub const TASK_KEY: &str = "task";
@@ -28,7 +28,7 @@ pub const TASK_KEY: &str = "task";
 /// folder holding `path` (`bucket/pick_cube/ep_0001.mcap` → `pick_cube`), else none.
 ///
 /// ```
-/// use adp_cli::episode::task_of;
+/// use adp_replay::episode::task_of;
 /// assert_eq!(task_of("fleet/pick_cube/ep_0001.mcap", None).as_deref(), Some("pick_cube"));
 /// assert_eq!(task_of("ep_0001.mcap", None), None);
 /// assert_eq!(task_of("fleet/a/ep.mcap", Some("stack")).as_deref(), Some("stack"));
@@ -151,7 +151,7 @@ pub struct MismatchRow {
 
 /// An episode's row and the details behind it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Report {
+pub struct EpisodeReport {
     /// The row.
     #[serde(flatten)]
     pub episode: Episode,
@@ -173,27 +173,6 @@ pub struct Report {
     pub notes: Vec<String>,
     /// A hint when the log names a gate other than the replay's.
     pub config_hint: Option<String>,
-}
-
-/// The outcome of one file's report (the exit code `adp-cli replay` gives it).
-pub fn outcome(report: &FileReport) -> Outcome {
-    let mut o = Outcome::Success;
-    if report.integrity.is_damaged() || report.undecodable_in_windows() > 0 {
-        o = o.worst(Outcome::Damaged);
-    }
-    if report.audit.as_ref().is_some_and(|a| !a.agrees()) {
-        o = o.worst(Outcome::Mismatch);
-    }
-    o
-}
-
-fn outcome_name(o: Outcome) -> &'static str {
-    match o {
-        Outcome::Success => "success",
-        Outcome::Mismatch => "mismatch",
-        Outcome::Damaged => "damaged",
-        Outcome::Failed => "failed",
-    }
 }
 
 fn skipped(read: &ReadReport) -> Vec<Skipped> {
@@ -239,11 +218,11 @@ fn mismatch_row(m: &audit::Mismatch) -> MismatchRow {
     }
 }
 
-impl Report {
+impl EpisodeReport {
     /// The report of a replayed file; `estimate` is the FLOPs estimate at its γ.
     pub fn of(path: &str, report: &FileReport, estimate: Option<&Estimate>) -> Self {
         let t = &report.tally;
-        let o = outcome(report);
+        let o = report.outcome();
         let metadata_task = report.read.metadata.as_ref().and_then(|m| m.get(TASK_KEY));
         let (ending, damage) = match &report.integrity {
             Integrity::Intact => ("intact", None),
@@ -252,11 +231,11 @@ impl Report {
         };
         let skipped_parts = skipped(&report.read);
         let a = report.audit.as_ref();
-        let first = a.and_then(audit::Report::first);
+        let first = a.and_then(audit::AuditReport::first);
         let episode = Episode {
             path: path.to_string(),
             task: task_of(path, metadata_task),
-            outcome: outcome_name(o).into(),
+            outcome: o.name().into(),
             exit_code: o.exit_code(),
             error: None,
             mode: Some(report.mode.to_string()),
@@ -284,7 +263,7 @@ impl Report {
             skipped: skipped_parts.iter().map(|s| s.count).sum(),
             bytes_read: report.read.bytes_read,
         };
-        Report {
+        EpisodeReport {
             episode,
             omega: report.poses_only,
             skipped_parts,
@@ -302,11 +281,11 @@ impl Report {
 
     /// The report of a file that could not be replayed (exit code 2 alone).
     pub fn failed(path: &str, error: &str) -> Self {
-        Report {
+        EpisodeReport {
             episode: Episode {
                 path: path.to_string(),
                 task: task_of(path, None),
-                outcome: outcome_name(Outcome::Failed).into(),
+                outcome: Outcome::Failed.name().into(),
                 exit_code: Outcome::Failed.exit_code(),
                 error: Some(error.to_string()),
                 mode: None,

@@ -1,4 +1,4 @@
-//! How a command ended, short of an error. `main` maps it to the exit code.
+//! How a replay ended, short of an error, and the exit code `adp-cli` gives it.
 
 /// The outcome of a command that ran to its end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -14,13 +14,23 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    /// The exit code (see [`crate::cli::EXIT_CODES`]).
+    /// The exit code of `adp-cli` (its `--help` lists them).
     pub fn exit_code(self) -> u8 {
         match self {
             Outcome::Success => 0,
             Outcome::Mismatch => 1,
             Outcome::Failed => 2,
             Outcome::Damaged => 3,
+        }
+    }
+
+    /// `success`, `mismatch`, `damaged` or `failed`, as an episode's row names it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::Mismatch => "mismatch",
+            Outcome::Damaged => "damaged",
+            Outcome::Failed => "failed",
         }
     }
 

@@ -2,10 +2,10 @@
 //! are those of a gate fed, by hand, the windows SPEC §1 cuts.
 #![allow(clippy::unwrap_used)]
 
-use adp_cli::engine::{Engine, Record};
 use adp_core::config::Source;
 use adp_core::{Decision, Gate};
 use adp_log::{ChunkEvent, Event, Input, PoseEvent, Window, Windowing, windows};
+use adp_replay::engine::{Engine, Record};
 use proptest::prelude::*;
 
 /// 0: pose (NaN now and then), 1: chunk of `n` actions; time steps of 0 or 1 (ties).

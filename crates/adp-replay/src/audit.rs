@@ -16,6 +16,7 @@
 use std::collections::VecDeque;
 
 use adp_core::{Decision, Reason, State, Thresholds};
+use adp_log::LoggedDecision;
 
 /// What the log says about one window.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +31,19 @@ pub struct Logged {
     pub reason: Option<Reason>,
     /// The logged δ (`None`: none or invalid).
     pub delta: Option<f64>,
+}
+
+impl Logged {
+    /// A decision the log holds, logged at `log_time`.
+    pub fn of(log_time: u64, d: &LoggedDecision) -> Self {
+        Logged {
+            window: d.window,
+            log_time,
+            state: d.state,
+            reason: Some(d.reason),
+            delta: d.delta,
+        }
+    }
 }
 
 /// What the replay says about one window (the parts the audit compares).
@@ -216,7 +230,7 @@ impl Tolerance {
 
 /// The audit's result.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Report {
+pub struct AuditReport {
     /// Logged decisions read.
     pub logged: u64,
     /// Windows compared (both sides present).
@@ -235,7 +249,7 @@ pub struct Report {
     pub duplicates: u64,
 }
 
-impl Report {
+impl AuditReport {
     /// Whether every compared window agrees and none is missing.
     pub fn agrees(&self) -> bool {
         self.mismatch_count == 0
@@ -327,7 +341,7 @@ pub struct Audit {
     max_logged: u64,
     max_replayed: u64,
     initial: Option<adp_core::State>,
-    report: Report,
+    report: AuditReport,
 }
 
 impl Audit {
@@ -454,7 +468,7 @@ impl Audit {
     /// Ends the audit. For a `damaged` file, logged decisions the replay never reached lie
     /// beyond its intact data (after the replay's last window) and are not counted as
     /// missing.
-    pub fn finish(mut self, damaged: bool) -> Report {
+    pub fn finish(mut self, damaged: bool) -> AuditReport {
         for (_, l) in std::mem::take(&mut self.logged).0 {
             if damaged && l.window > self.max_replayed {
                 self.report.beyond_damage += 1;

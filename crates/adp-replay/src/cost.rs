@@ -8,7 +8,8 @@
 
 use adp_core::flops::{ModelCost, Scoring};
 use adp_core::select::Rounding;
-use anyhow::{Result, anyhow};
+
+use crate::error::{ReplayError, Result};
 
 /// An estimate of what pruning saved.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,12 +35,16 @@ pub const ASSUMES: &str = "one forward per window, LLM backbone only, the paper'
     count (projections and per-head Q·Kᵀ), k = max(1, round(ρ·L_vis))";
 
 /// The estimate for `model` (a preset name) at keep ratio `ratio` and pruned share `gamma`.
+///
+/// # Errors
+/// An unknown model ([`ReplayError::Setting`]), or a ratio or share out of range
+/// ([`ReplayError::Core`]).
 pub fn estimate(model: &str, ratio: f64, gamma: f64) -> Result<Estimate> {
     let cost = ModelCost::preset(model).ok_or_else(|| {
-        anyhow!(
+        ReplayError::Setting(format!(
             "unknown model {model:?} for the FLOPs estimate (known: {})",
             ModelCost::preset_names().join(", ")
-        )
+        ))
     })?;
     let report = cost.report(ratio, gamma, Rounding::Official, Scoring::Naive)?;
     Ok(Estimate {
@@ -54,6 +59,9 @@ pub fn estimate(model: &str, ratio: f64, gamma: f64) -> Result<Estimate> {
 }
 
 /// Checks a model name and keep ratio before any file is read.
+///
+/// # Errors
+/// As [`estimate`].
 pub fn check(model: &str, ratio: f64) -> Result<()> {
     estimate(model, ratio, 0.0).map(|_| ())
 }
