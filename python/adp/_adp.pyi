@@ -2,6 +2,7 @@
 
 import os
 from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Literal, Optional, Union, final
 
 import numpy as np
@@ -167,7 +168,7 @@ class EpisodeLogger:
         compression: Literal["lz4", "zstd", "none"] = "lz4",
     ) -> EpisodeLogger: ...
     @property
-    def path(self) -> str: ...
+    def path(self) -> Path: ...
     @property
     def closed(self) -> bool: ...
     def chunk(
