@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -41,8 +41,12 @@ float64 z 0
 float64 w 1
 """
 
-FLOAT64_MULTI_ARRAY = """MultiArrayLayout layout
-float64[] data
+
+def multi_array(scalar: str = "float64") -> str:
+    """The `ros2msg` definition of `std_msgs/msg/Float64MultiArray` (or of another
+    scalar's: `float32`)."""
+    return f"""MultiArrayLayout layout
+{scalar}[] data
 ================================================================================
 MSG: std_msgs/MultiArrayLayout
 MultiArrayDimension[] dim
@@ -53,6 +57,9 @@ string label
 uint32 size
 uint32 stride
 """
+
+
+FLOAT64_MULTI_ARRAY = multi_array("float64")
 
 
 def trajectory(seed: int, windows: int = 24, omega: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -70,19 +77,29 @@ def trajectory(seed: int, windows: int = 24, omega: int = 8) -> tuple[np.ndarray
     return chunks, positions
 
 
-def json_log(
+def pose(p: np.ndarray) -> dict[str, Any]:
+    """The `pose` of a `foxglove.PoseInFrame` or a `geometry_msgs/msg/PoseStamped` at
+    position `p`, orientation the identity: the one pose every episode here writes."""
+    return {
+        "position": {"x": p[0], "y": p[1], "z": p[2]},
+        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    }
+
+
+def write_json(
     path: Path,
-    seed: int,
+    chunks: np.ndarray,
+    positions: np.ndarray,
     *,
-    windows: int = 24,
     task: Optional[str] = None,
     decisions: Optional[list[dict[str, object]]] = None,
 ) -> Path:
-    """A JSON-encoded MCAP log (`mcap` library): chunks, poses, optionally run-time
-    decisions (`adp.GateDecision` on `/adp/decision`) and a `task` metadata entry."""
+    """A JSON-encoded MCAP log (`mcap` library) of `chunks` on `/actions`
+    (`adp.ActionChunk`) and `positions` on `/tcp` (`foxglove.PoseInFrame`: the start, then
+    one after each action), optionally run-time decisions (`adp.GateDecision` on
+    `/adp/decision`, each before the chunk of its window) and a `task` metadata entry."""
     from mcap.writer import Writer
 
-    chunks, positions = trajectory(seed, windows)
     omega = chunks.shape[1]
     with path.open("wb") as f:
         w = Writer(f, chunk_size=CHUNK_BYTES)
@@ -111,14 +128,8 @@ def json_log(
         logged = {int(d["window"]): d for d in decisions or []}
 
         def write_pose(p: np.ndarray, t: int) -> None:
-            msg = {
-                "timestamp": {"sec": t // 10**9, "nsec": t % 10**9},
-                "frame_id": "world",
-                "pose": {
-                    "position": {"x": p[0], "y": p[1], "z": p[2]},
-                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                },
-            }
+            stamp = {"sec": t // 10**9, "nsec": t % 10**9}
+            msg = {"timestamp": stamp, "frame_id": "world", "pose": pose(p)}
             w.add_message(pose_channel, t, json.dumps(msg).encode(), t)
 
         write_pose(positions[0], t)
@@ -137,35 +148,26 @@ def json_log(
     return path
 
 
-def ros2_log(path: Path, seed: int, *, windows: int = 24) -> Path:
-    """A ROS 2 log (`mcap-ros2-support`, CDR): `Float64MultiArray` chunks on
-    `/policy/actions`, `geometry_msgs/msg/PoseStamped` poses on `/ee_pose`."""
+def write_ros2(
+    path: Path, chunks: np.ndarray, positions: np.ndarray, *, scalar: str = "float64"
+) -> Path:
+    """A ROS 2 log (`mcap-ros2-support`, CDR) of `chunks` as `Float64MultiArray` (or
+    `Float32MultiArray`, `scalar="float32"`) on `/policy/actions` and `positions` as
+    `geometry_msgs/msg/PoseStamped` on `/ee_pose`."""
     from mcap_ros2.writer import Writer
 
-    chunks, positions = trajectory(seed, windows)
     omega = chunks.shape[1]
+    name = "Float32MultiArray" if scalar == "float32" else "Float64MultiArray"
     with path.open("wb") as f:
         w = Writer(f, chunk_size=CHUNK_BYTES)
-        array = w.register_msgdef("std_msgs/msg/Float64MultiArray", FLOAT64_MULTI_ARRAY)
-        pose = w.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
+        array = w.register_msgdef(f"std_msgs/msg/{name}", multi_array(scalar))
+        pose_stamped = w.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED)
         t = 10**9
 
         def write_pose(p: np.ndarray, t: int) -> None:
-            w.write_message(
-                "/ee_pose",
-                pose,
-                {
-                    "header": {
-                        "stamp": {"sec": t // 10**9, "nanosec": t % 10**9},
-                        "frame_id": "world",
-                    },
-                    "pose": {
-                        "position": {"x": p[0], "y": p[1], "z": p[2]},
-                        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-                    },
-                },
-                log_time=t,
-            )
+            stamp = {"sec": t // 10**9, "nanosec": t % 10**9}
+            msg = {"header": {"stamp": stamp, "frame_id": "world"}, "pose": pose(p)}
+            w.write_message("/ee_pose", pose_stamped, msg, log_time=t)
 
         write_pose(positions[0], t)
         for k, c in enumerate(chunks):
@@ -188,6 +190,25 @@ def ros2_log(path: Path, seed: int, *, windows: int = 24) -> Path:
                 write_pose(p, t)
         w.finish()
     return path
+
+
+def json_log(
+    path: Path,
+    seed: int,
+    *,
+    windows: int = 24,
+    task: Optional[str] = None,
+    decisions: Optional[list[dict[str, object]]] = None,
+) -> Path:
+    """A JSON log ([`write_json`]) of the trajectory of `seed`."""
+    chunks, positions = trajectory(seed, windows)
+    return write_json(path, chunks, positions, task=task, decisions=decisions)
+
+
+def ros2_log(path: Path, seed: int, *, windows: int = 24) -> Path:
+    """A ROS 2 log ([`write_ros2`]) of the trajectory of `seed`."""
+    chunks, positions = trajectory(seed, windows)
+    return write_ros2(path, chunks, positions)
 
 
 def cut(src: Path, dst: Path, share: float) -> Path:
