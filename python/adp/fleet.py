@@ -30,63 +30,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Optional, Union
 
-from adp._adp import failed_report, replay, task_totals
+from adp._adp import episode_columns, failed_report, replay, task_totals
 from adp._errors import AdpError
 
 __all__ = ["EPISODE_COLUMNS", "FleetAudit", "audit", "audit_files", "replay_episode"]
 
-#: The columns of an episode's row, in order (``adp-cli replay --report``'s row fields).
-EPISODE_COLUMNS: tuple[str, ...] = (
-    "path",
-    "task",
-    "outcome",
-    "exit_code",
-    "error",
-    "mode",
-    "windows",
-    "pruned",
-    "decisions",
-    "invalid",
-    "resets",
-    "chunks",
-    "poses",
-    "gamma",
-    "model",
-    "ratio",
-    "flops_ratio",
-    "flops_saved",
-    "audit",
-    "logged",
-    "compared",
-    "mismatches",
-    "first_divergence",
-    "first_divergence_what",
-    "first_divergence_cause",
-    "ending",
-    "damage",
-    "skipped",
-    "bytes_read",
-)
-
-_INT_COLUMNS = frozenset(
-    {
-        "exit_code",
-        "windows",
-        "pruned",
-        "decisions",
-        "invalid",
-        "resets",
-        "chunks",
-        "poses",
-        "logged",
-        "compared",
-        "mismatches",
-        "first_divergence",
-        "skipped",
-        "bytes_read",
-    }
-)
-_FLOAT_COLUMNS = frozenset({"gamma", "ratio", "flops_ratio", "flops_saved"})
+#: The columns of an episode's row, in order (``adp-cli replay --report``'s row fields,
+#: as the Rust library declares them).
+EPISODE_COLUMNS: tuple[str, ...] = tuple(name for name, _ in episode_columns())
+_KINDS: dict[str, str] = dict(episode_columns())
 
 #: ``adp.replay``'s keywords that a fleet audit passes on to every episode.
 ReplayOptions = Mapping[str, Any]
@@ -163,14 +115,8 @@ class FleetAudit:
         """The episodes as a ``pyarrow.Table`` (columns :data:`EPISODE_COLUMNS`)."""
         pa = _needs("pyarrow", "arrow")
 
-        def kind(name: str) -> Any:
-            if name in _INT_COLUMNS:
-                return pa.int64()
-            if name in _FLOAT_COLUMNS:
-                return pa.float64()
-            return pa.string()
-
-        schema = pa.schema([(c, kind(c)) for c in EPISODE_COLUMNS])
+        types = {"int": pa.int64(), "float": pa.float64(), "str": pa.string()}
+        schema = pa.schema([(c, types[_KINDS[c]]) for c in EPISODE_COLUMNS])
         return pa.Table.from_pylist(self.episodes, schema=schema)
 
     def tasks_to_arrow(self) -> Any:

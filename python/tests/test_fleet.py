@@ -111,6 +111,28 @@ def test_local_fleet_equals_the_cli(fleet: Path, cli_rows: dict[str, Any]) -> No
     check_rows(adp.fleet.audit_files(fleet, jobs=2), cli_rows)
 
 
+def test_episode_columns_are_the_rows_fields(repo: Path, tmp_path: Path, adp_cli: Path) -> None:
+    # The columns come from the Rust row (adp._adp.episode_columns): the fields of
+    # `--report`'s objects, in their order, each of the kind it declares.
+    path = repo / "examples" / "pick_place.mcap"
+    report = tmp_path / "report.jsonl"
+    out = subprocess.run(
+        [str(adp_cli), "replay", str(path), "--report", str(report)],
+        capture_output=True,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    written = list(json.loads(report.read_text()))
+    assert list(adp.fleet.EPISODE_COLUMNS) == written[: len(adp.fleet.EPISODE_COLUMNS)]
+    kinds = dict(adp._adp.episode_columns())
+    assert list(kinds) == list(adp.fleet.EPISODE_COLUMNS)
+    python = {"int": int, "float": float, "str": str}
+    for row in (adp.replay(path).report, adp._adp.failed_report("x.mcap", "not a log")):
+        for name, kind in kinds.items():
+            assert row[name] is None or type(row[name]) is python[kind], (name, row[name])
+    assert (kinds["exit_code"], kinds["gamma"], kinds["task"]) == ("int", "float", "str")
+
+
 def test_totals_are_sums_of_rows(fleet: Path) -> None:
     result = adp.fleet.audit_files(fleet, jobs=2)
     for t in result.tasks:

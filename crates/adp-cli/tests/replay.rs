@@ -4,7 +4,7 @@
 
 mod common;
 
-use adp_core::GateConfig;
+use adp_core::{GateConfig, Threshold};
 use adp_log::LoggedDecision;
 use common::*;
 
@@ -120,8 +120,8 @@ fn csv_has_the_json_fields() {
         assert_eq!(row[3], d.state.as_str());
         assert_eq!(row[4], d.reason.as_str());
         assert_eq!(row[5].parse::<f64>().ok(), d.delta);
-        assert_eq!(row[8].parse::<f64>().ok(), d.thresholds.max);
-        assert_eq!(row[9].parse::<f64>().ok(), d.thresholds.min);
+        assert_eq!(row[8].parse::<f64>().ok(), d.thresholds.get(Threshold::Max));
+        assert_eq!(row[9].parse::<f64>().ok(), d.thresholds.get(Threshold::Min));
         assert_eq!(row[11], d.streak.to_string());
     }
 }
@@ -464,7 +464,10 @@ fn bundled_example_replays_and_agrees() {
         assert_eq!(line["window"], d.window);
         assert_eq!(line["state"], d.state.as_str());
         assert_eq!(line["delta"].as_f64(), d.delta);
-        assert_eq!(line["thresholds"]["max"].as_f64(), d.thresholds.max);
+        assert_eq!(
+            line["thresholds"]["max"].as_f64(),
+            d.thresholds.get(Threshold::Max)
+        );
     }
 }
 

@@ -222,7 +222,7 @@ impl GateConfig {
 
     /// Checks the values that types do not: finite, non-negative scales and distances,
     /// valid parameters of every rule (`alpha`, `tau`, `p`, `periodic_on + periodic_off`
-    /// are checked whichever rule is chosen: a config that names them means them).
+    /// are checked whichever rule is chosen, through [`GateConfig::rule_of`]).
     pub fn validate(&self) -> Result<()> {
         let nonneg = [
             ("translation_scale", self.translation_scale),
@@ -237,32 +237,22 @@ impl GateConfig {
                 )));
             }
         }
-        let every_rule = [
-            Rule::Ema { alpha: self.alpha },
-            Rule::Extrema {
-                tau: self.tau,
-                ties: self.ties,
-                history: self.history,
-                middle: self.middle,
-            },
-            Rule::Periodic {
-                on: self.periodic_on,
-                off: self.periodic_off,
-            },
-            Rule::Random {
-                p: self.p,
-                seed: self.seed,
-            },
-        ];
-        every_rule
+        // Every rule's parameters, whichever is chosen: a config that names them means them.
+        RuleKind::ALL
             .iter()
-            .try_for_each(Rule::validate)
+            .try_for_each(|&kind| self.rule_of(kind).validate())
             .map_err(|e| Error::Config(e.to_string()))
     }
 
     /// The typed rule.
     pub fn rule(&self) -> Rule {
-        match self.rule {
+        self.rule_of(self.rule)
+    }
+
+    /// Rule `kind` with this config's parameters for it: the one place a rule's knobs
+    /// become its parameters.
+    pub fn rule_of(&self, kind: RuleKind) -> Rule {
+        match kind {
             RuleKind::Mean => Rule::Mean,
             RuleKind::Ema => Rule::Ema { alpha: self.alpha },
             RuleKind::Extrema => Rule::Extrema {
@@ -281,6 +271,8 @@ impl GateConfig {
                 p: self.p,
                 seed: self.seed,
             },
+            #[cfg(feature = "probe-rule")]
+            RuleKind::Probe => Rule::Probe,
         }
     }
 

@@ -1,7 +1,9 @@
 //! What the gate decides: a window's vision [`State`], and the [`Decision`] record that
-//! says why (SPEC §4).
+//! says why (SPEC §4), with the [`Thresholds`] δ was compared with.
 
 use serde::{Deserialize, Serialize};
+
+use crate::threshold::Thresholds;
 
 /// Whether a window runs with full vision or with pruned vision tokens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -119,106 +121,6 @@ impl std::str::FromStr for Reason {
                 name: "reason",
                 message: format!("unknown reason {s:?}"),
             })
-    }
-}
-
-/// The thresholds δ was compared with; each is `None` when the rule has none.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Thresholds {
-    /// The cumulative mean (`mean` rule).
-    pub mean: Option<f64>,
-    /// The exponential moving average `m_i` (`ema` rule).
-    pub ema: Option<f64>,
-    /// `max(P)` over the previous deltas (`extrema` rule).
-    pub max: Option<f64>,
-    /// `min(P)` over the previous deltas (`extrema` rule).
-    pub min: Option<f64>,
-}
-
-impl Thresholds {
-    /// Every threshold's name, in field order: the one spelling that the log format, the
-    /// CSV columns, the JSON keys and the bindings use. A rule names its own subset, in
-    /// its column order, with [`Rule::thresholds`](crate::rule::Rule::thresholds).
-    pub const NAMES: [&'static str; 4] = ["mean", "ema", "max", "min"];
-
-    /// Every threshold as a `(name, value)` pair, in [`NAMES`](Self::NAMES) order.
-    pub fn pairs(&self) -> [(&'static str, Option<f64>); 4] {
-        [
-            ("mean", self.mean),
-            ("ema", self.ema),
-            ("max", self.max),
-            ("min", self.min),
-        ]
-    }
-
-    /// The thresholds `rule` compares δ with, as `(name, value)` pairs in the rule's
-    /// column order.
-    ///
-    /// ```
-    /// use adp_core::Thresholds;
-    /// use adp_core::rule::{Rule, Ties, History, Middle};
-    ///
-    /// let rule = Rule::Extrema { tau: 3, ties: Ties::Reference, history: History::Reference, middle: Middle::Prune };
-    /// let t = Thresholds { max: Some(0.3), min: Some(0.1), ..Thresholds::default() };
-    /// assert_eq!(t.of(&rule).collect::<Vec<_>>(), [("max", Some(0.3)), ("min", Some(0.1))]);
-    /// ```
-    pub fn of<'a>(
-        &'a self,
-        rule: &crate::rule::Rule,
-    ) -> impl Iterator<Item = (&'static str, Option<f64>)> + 'a {
-        rule.thresholds().iter().map(|&name| (name, self.get(name)))
-    }
-
-    /// The threshold called `name`; `None` when it is absent or no threshold has that name.
-    pub fn get(&self, name: &str) -> Option<f64> {
-        self.pairs()
-            .into_iter()
-            .find(|(n, _)| *n == name)
-            .and_then(|(_, v)| v)
-    }
-
-    /// Sets the threshold called `name`; an unknown name is an error that lists the known
-    /// ones.
-    pub fn set(&mut self, name: &str, value: Option<f64>) -> crate::Result<()> {
-        let slot = match name {
-            "mean" => &mut self.mean,
-            "ema" => &mut self.ema,
-            "max" => &mut self.max,
-            "min" => &mut self.min,
-            other => {
-                return Err(crate::Error::Value {
-                    name: "thresholds",
-                    message: format!(
-                        "unknown threshold {other:?} (known: {})",
-                        Self::NAMES.join(", ")
-                    ),
-                });
-            }
-        };
-        *slot = value;
-        Ok(())
-    }
-
-    /// What the threshold called `name` is, in a few words (`"max of previous δ"`), for
-    /// legends and help texts.
-    pub fn meaning(name: &str) -> Option<&'static str> {
-        match name {
-            "mean" => Some("mean of δ"),
-            "ema" => Some("ema of δ"),
-            "max" => Some("max of previous δ"),
-            "min" => Some("min of previous δ"),
-            _ => None,
-        }
-    }
-
-    /// The threshold above which δ prunes: `max`, else `ema`, else `mean`.
-    pub fn upper(&self) -> Option<f64> {
-        self.max.or(self.ema).or(self.mean)
-    }
-
-    /// The threshold below which δ keeps full vision: `min`, else `ema`, else `mean`.
-    pub fn lower(&self) -> Option<f64> {
-        self.min.or(self.ema).or(self.mean)
     }
 }
 

@@ -35,10 +35,11 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::config::GateConfig;
-use crate::decision::{Decision, Reason, State, Thresholds};
+use crate::decision::{Decision, Reason, State};
 use crate::kinematics::{ACTION_DIM, Kinematics, Pose};
 use crate::motion::{Distance, Motion, WindowMotion, norm3};
 use crate::rule::RuleState;
+use crate::threshold::Thresholds;
 use crate::{Error, Result};
 
 /// The most poses an open observed window holds (see [`Gate::observe`]): beyond it the

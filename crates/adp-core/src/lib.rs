@@ -6,7 +6,8 @@
 //! - the **gate** decides, after each action chunk (a *window*), whether the next chunk
 //!   runs with pruned or full vision: [`kinematics`] (forward kinematics of a chunk),
 //!   [`motion`] (the window's motion δ), [`rule`] (δ history → next state), [`gate`]
-//!   (cold start, consecutive-prune reset, fail-safe, decision records), [`config`]
+//!   (cold start, consecutive-prune reset, fail-safe), [`decision`] (the decision
+//!   record), [`threshold`] (the table of thresholds rules compare δ with), [`config`]
 //!   (presets and the reference implementation's JSON);
 //! - the **selector** scores vision tokens by text-to-vision attention at an early layer
 //!   and keeps the top share per camera view: [`score`], [`select`];
@@ -25,11 +26,13 @@ pub mod rule;
 pub mod score;
 pub mod select;
 mod serde_float;
+pub mod threshold;
 
 pub use config::{Config, GateConfig};
-pub use decision::{Decision, Reason, State, Thresholds};
+pub use decision::{Decision, Reason, State};
 pub use error::{Error, Result};
 pub use flops::ModelCost;
 pub use gate::Gate;
 pub use score::{Heads, LayerWeights, Query, RmsNorm};
 pub use select::{Plan, SelectConfig};
+pub use threshold::{Threshold, Thresholds};

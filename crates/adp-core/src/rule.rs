@@ -18,9 +18,9 @@
 //!
 //! Each rule describes itself: its [`name`](Rule::name) (the config's `rule` key, also
 //! [`RuleKind`]), a one-line description with its knobs ([`Display`](std::fmt::Display)),
-//! and the names of the thresholds it compares δ with, in column order
-//! ([`Rule::thresholds`]). Renderers, the log format and the bindings read these, so a new
-//! rule is a change to this crate only.
+//! and the thresholds it compares δ with, in column order ([`Rule::thresholds`], entries
+//! of the [`Threshold`] table). Renderers, the audit, the log format and the bindings read
+//! these, so a new rule is a change to this crate only.
 //!
 //! ```
 //! use adp_core::rule::{Rule, RuleState, Ties, History, Middle};
@@ -41,7 +41,8 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 use strum::{Display, EnumDiscriminants, IntoStaticStr, VariantArray};
 
-use crate::decision::{Reason, State, Thresholds};
+use crate::decision::{Reason, State};
+use crate::threshold::{Threshold, Thresholds};
 use crate::{Error, Result};
 
 /// The largest extrema window τ accepted (the history is held in memory).
@@ -177,6 +178,11 @@ pub enum Rule {
         /// Seed of the generator (SplitMix64).
         seed: u64,
     },
+    /// Test only (feature `probe-rule`): pruned iff `δ_i ≥ mean(δ_1 … δ_i) / 2`, with a
+    /// threshold of its own ([`Threshold::Probe`]); it exists to prove that a rule and a
+    /// threshold defined in this crate alone reach every output.
+    #[cfg(feature = "probe-rule")]
+    Probe,
 }
 
 impl RuleKind {
@@ -223,22 +229,45 @@ impl Rule {
         self.kind().into()
     }
 
-    /// The names of the thresholds the rule compares δ with, in column order (each one of
-    /// [`Thresholds::NAMES`]); empty for the baselines, which compare nothing.
+    /// The thresholds the rule compares δ with, in column order; empty for the
+    /// baselines, which compare nothing.
     ///
     /// ```
+    /// use adp_core::Threshold;
     /// use adp_core::rule::Rule;
     ///
-    /// assert_eq!(Rule::Ema { alpha: 0.5 }.thresholds(), ["ema"]);
+    /// assert_eq!(Rule::Ema { alpha: 0.5 }.thresholds(), [Threshold::Ema]);
     /// assert!(Rule::Always.thresholds().is_empty());
     /// ```
-    pub fn thresholds(&self) -> &'static [&'static str] {
+    pub fn thresholds(&self) -> &'static [Threshold] {
         match self {
-            Rule::Mean => &["mean"],
-            Rule::Ema { .. } => &["ema"],
-            Rule::Extrema { .. } => &["max", "min"],
+            Rule::Mean => &[Threshold::Mean],
+            Rule::Ema { .. } => &[Threshold::Ema],
+            Rule::Extrema { .. } => &[Threshold::Max, Threshold::Min],
             Rule::Always | Rule::Never | Rule::Periodic { .. } | Rule::Random { .. } => &[],
+            #[cfg(feature = "probe-rule")]
+            Rule::Probe => &[Threshold::Probe],
         }
+    }
+
+    /// The rule's thresholds and their values in `thresholds`, in its column order.
+    ///
+    /// ```
+    /// use adp_core::rule::{Rule, Ties, History, Middle};
+    /// use adp_core::{Threshold, Thresholds};
+    ///
+    /// let rule = Rule::Extrema { tau: 3, ties: Ties::Reference, history: History::Reference, middle: Middle::Prune };
+    /// let t = Thresholds::default().with(Threshold::Max, 0.3).with(Threshold::Min, 0.1);
+    /// assert_eq!(
+    ///     rule.thresholds_of(&t).collect::<Vec<_>>(),
+    ///     [(Threshold::Max, Some(0.3)), (Threshold::Min, Some(0.1))]
+    /// );
+    /// ```
+    pub fn thresholds_of<'a>(
+        &self,
+        thresholds: &'a Thresholds,
+    ) -> impl Iterator<Item = (Threshold, Option<f64>)> + 'a {
+        self.thresholds().iter().map(|&t| (t, thresholds.get(t)))
     }
 }
 
@@ -262,6 +291,8 @@ impl fmt::Display for Rule {
             Rule::Never => f.write_str("never pruned (baseline)"),
             Rule::Periodic { on, off } => write!(f, "periodic baseline ({on} pruned, {off} full)"),
             Rule::Random { p, seed } => write!(f, "random baseline (p = {p}, seed {seed})"),
+            #[cfg(feature = "probe-rule")]
+            Rule::Probe => f.write_str("probe rule (test only)"),
         }
     }
 }
@@ -382,10 +413,7 @@ impl RuleState {
                 let mean = self.sum / self.count as f64;
                 above_or_below(
                     delta >= mean,
-                    Thresholds {
-                        mean: Some(mean),
-                        ..Thresholds::default()
-                    },
+                    Thresholds::default().with(Threshold::Mean, mean),
                 )
             }
             Rule::Ema { alpha } => {
@@ -394,13 +422,7 @@ impl RuleState {
                     Some(m) => (1.0 - alpha) * m + alpha * delta,
                 };
                 self.ema = Some(m);
-                above_or_below(
-                    delta >= m,
-                    Thresholds {
-                        ema: Some(m),
-                        ..Thresholds::default()
-                    },
-                )
+                above_or_below(delta >= m, Thresholds::default().with(Threshold::Ema, m))
             }
             Rule::Extrema {
                 ties,
@@ -428,11 +450,9 @@ impl RuleState {
                         .fold((f64::NEG_INFINITY, f64::INFINITY), |(hi, lo), &d| {
                             (hi.max(d), lo.min(d))
                         });
-                    let thresholds = Thresholds {
-                        max: Some(max),
-                        min: Some(min),
-                        ..Thresholds::default()
-                    };
+                    let thresholds = Thresholds::default()
+                        .with(Threshold::Max, max)
+                        .with(Threshold::Min, min);
                     let below = match ties {
                         Ties::Reference => delta < min,
                         Ties::Paper => delta <= min,
@@ -467,6 +487,14 @@ impl RuleState {
             Rule::Random { p, .. } => {
                 let u = (splitmix64(&mut self.rng) >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
                 baseline(if u < p { State::Pruned } else { State::Full })
+            }
+            #[cfg(feature = "probe-rule")]
+            Rule::Probe => {
+                let half = self.sum / self.count as f64 / 2.0;
+                above_or_below(
+                    delta >= half,
+                    Thresholds::default().with(Threshold::Probe, half),
+                )
             }
         };
         self.answers += 1;

@@ -4,7 +4,7 @@
 
 use adp_core::config::{Config, GateConfig, RuleKind};
 use adp_core::rule::{History, Middle, Ties};
-use adp_core::{Decision, Gate, Reason, State};
+use adp_core::{Decision, Gate, Reason, State, Threshold};
 
 const F: State = State::Full;
 const P: State = State::Pruned;
@@ -40,8 +40,8 @@ fn extrema_tie_at_max_prunes_under_both_conventions() {
         });
         let d = run(&mut g, &[0.2, 0.1, 0.2]);
         assert_eq!(d[2].reason, Reason::Above, "{ties:?}");
-        assert_eq!(d[2].thresholds.max, Some(0.2));
-        assert_eq!(d[2].thresholds.min, Some(0.1));
+        assert_eq!(d[2].thresholds.get(Threshold::Max), Some(0.2));
+        assert_eq!(d[2].thresholds.get(Threshold::Min), Some(0.1));
     }
 }
 
@@ -104,12 +104,18 @@ fn reference_history_needs_max_3_tau_deltas_and_compares_with_that_many() {
     let d = run(&mut g, &[0.5, 0.1, 0.3, 0.2]);
     assert_eq!(reasons(&d[..2]), vec![Reason::InsufficientHistory; 2]);
     assert_eq!(
-        (d[2].thresholds.max, d[2].thresholds.min),
+        (
+            d[2].thresholds.get(Threshold::Max),
+            d[2].thresholds.get(Threshold::Min)
+        ),
         (Some(0.5), Some(0.1))
     );
     assert_eq!(d[2].reason, Reason::MiddlePrune); // 0.1 ≤ 0.3 < 0.5
     assert_eq!(
-        (d[3].thresholds.max, d[3].thresholds.min),
+        (
+            d[3].thresholds.get(Threshold::Max),
+            d[3].thresholds.get(Threshold::Min)
+        ),
         (Some(0.3), Some(0.1))
     );
     // τ = 5 needs five deltas and compares with four.
@@ -120,11 +126,18 @@ fn reference_history_needs_max_3_tau_deltas_and_compares_with_that_many() {
     let d = run(&mut g, &[0.5, 0.1, 0.3, 0.2, 0.05, 0.6]);
     assert_eq!(reasons(&d[..4]), vec![Reason::InsufficientHistory; 4]);
     assert_eq!(
-        (d[4].reason, d[4].thresholds.max, d[4].thresholds.min),
+        (
+            d[4].reason,
+            d[4].thresholds.get(Threshold::Max),
+            d[4].thresholds.get(Threshold::Min)
+        ),
         (Reason::Below, Some(0.5), Some(0.1))
     );
     assert_eq!(
-        (d[5].thresholds.max, d[5].thresholds.min),
+        (
+            d[5].thresholds.get(Threshold::Max),
+            d[5].thresholds.get(Threshold::Min)
+        ),
         (Some(0.3), Some(0.05))
     );
 }
@@ -140,20 +153,29 @@ fn paper_history_uses_what_exists_once_two_deltas_do() {
     let d = run(&mut g, &[0.2, 0.3, 0.1, 0.25, 0.05]);
     assert_eq!(d[0].reason, Reason::InsufficientHistory);
     assert_eq!(
-        (d[1].reason, d[1].thresholds.max),
+        (d[1].reason, d[1].thresholds.get(Threshold::Max)),
         (Reason::Above, Some(0.2))
     );
     assert_eq!(
-        (d[2].thresholds.max, d[2].thresholds.min),
+        (
+            d[2].thresholds.get(Threshold::Max),
+            d[2].thresholds.get(Threshold::Min)
+        ),
         (Some(0.3), Some(0.2))
     );
     assert_eq!(
-        (d[3].thresholds.max, d[3].thresholds.min),
+        (
+            d[3].thresholds.get(Threshold::Max),
+            d[3].thresholds.get(Threshold::Min)
+        ),
         (Some(0.3), Some(0.1))
     );
     // τ − 1 = 3 previous at most: 0.2 has left the window.
     assert_eq!(
-        (d[4].thresholds.max, d[4].thresholds.min),
+        (
+            d[4].thresholds.get(Threshold::Max),
+            d[4].thresholds.get(Threshold::Min)
+        ),
         (Some(0.3), Some(0.1))
     );
 }
@@ -198,7 +220,7 @@ fn cold_start_length_of_each_preset() {
         (d[0].window, d[0].state, d[0].reason),
         (2, P, Reason::Above)
     );
-    assert_eq!(d[0].thresholds.ema, Some(0.1));
+    assert_eq!(d[0].thresholds.get(Threshold::Ema), Some(0.1));
 }
 
 #[test]
@@ -212,7 +234,7 @@ fn cold_start_overrides_the_rule_but_the_history_still_grows() {
     assert_eq!(d[0].raw, Some(P)); // δ_1 ≥ mean(δ_1)
     assert_eq!((d[2].state, d[2].reason), (F, Reason::Below));
     let mean = (0.3 + 0.2 + 0.1 + 0.05 + 0.4) / 5.0;
-    assert_eq!(d[4].thresholds.mean, Some(mean));
+    assert_eq!(d[4].thresholds.get(Threshold::Mean), Some(mean));
     assert_eq!(d[4].state, P);
 }
 
@@ -223,9 +245,9 @@ fn mean_rule_includes_the_newest_delta() {
         no_reset(c);
     });
     let d = run(&mut g, &[1.0, 3.0, 2.0, 2.0]);
-    assert_eq!(d[1].thresholds.mean, Some(2.0));
+    assert_eq!(d[1].thresholds.get(Threshold::Mean), Some(2.0));
     assert_eq!(states(&d), vec![P, P, P, P]); // 2 ≥ mean(1, 3, 2) = 2: a tie prunes
-    assert_eq!(d[3].thresholds.mean, Some(2.0));
+    assert_eq!(d[3].thresholds.get(Threshold::Mean), Some(2.0));
 }
 
 #[test]
@@ -238,8 +260,8 @@ fn ema_follows_its_recursion() {
     let d = run(&mut g, &[0.4, 0.8, 0.2]);
     let m2 = 0.75 * 0.4 + 0.25 * 0.8;
     let m3 = 0.75 * m2 + 0.25 * 0.2;
-    assert_eq!(d[1].thresholds.ema, Some(m2));
-    assert_eq!(d[2].thresholds.ema, Some(m3));
+    assert_eq!(d[1].thresholds.get(Threshold::Ema), Some(m2));
+    assert_eq!(d[2].thresholds.get(Threshold::Ema), Some(m3));
     assert_eq!(states(&d), vec![P, P, F]);
 }
 

@@ -9,7 +9,7 @@ use adp_core::config::{GateConfig, RuleKind, Source};
 use adp_core::kinematics::{EulerOrder, Frame, RotationParam};
 use adp_core::motion::{Accumulation, Distance};
 use adp_core::rule::{History, Middle, Rule, RuleState, Ties};
-use adp_core::{Reason, State, Thresholds};
+use adp_core::{Reason, State, Threshold, Thresholds};
 use serde::Serialize;
 use strum::VariantArray;
 
@@ -133,40 +133,32 @@ fn gate_and_kinematics_describe_themselves() {
 }
 
 #[test]
-fn threshold_names_are_spelled_once_and_in_field_order() {
-    let t = Thresholds {
-        mean: Some(1.0),
-        ema: Some(2.0),
-        max: Some(3.0),
-        min: Some(4.0),
-    };
-    let names: Vec<_> = t.pairs().iter().map(|p| p.0).collect();
-    assert_eq!(names, Thresholds::NAMES);
-    // The serialised keys are the names, in the same order.
+fn thresholds_are_spelled_once_and_in_table_order() {
+    let mut t = Thresholds::default();
+    for (i, &threshold) in Threshold::ALL.iter().enumerate() {
+        t.set(threshold, Some(i as f64));
+    }
+    let names: Vec<&str> = t.iter().map(|(threshold, _)| threshold.name()).collect();
+    let table: Vec<&str> = Threshold::ALL.iter().map(|t| t.name()).collect();
+    assert_eq!(names, table);
+    // The serialised keys are the names, in the same order, and read back the same.
     let text = serde_json::to_string(&t).unwrap();
-    let at: Vec<usize> = Thresholds::NAMES
+    let at: Vec<usize> = table
         .iter()
         .map(|n| text.find(&format!("\"{n}\":")).unwrap())
         .collect();
     assert!(at.windows(2).all(|w| w[0] < w[1]), "{text}");
     assert_eq!(
         serde_json::to_value(t).unwrap().as_object().unwrap().len(),
-        Thresholds::NAMES.len()
+        Threshold::ALL.len()
     );
-    // get and set address the same fields as the pairs.
-    let mut u = Thresholds::default();
-    for (name, value) in t.pairs() {
-        assert_eq!(t.get(name), value);
-        assert!(Thresholds::meaning(name).is_some(), "{name}");
-        u.set(name, value).unwrap();
+    assert_eq!(serde_json::from_str::<Thresholds>(&text).unwrap(), t);
+    // Names parse back; an unknown one does not.
+    for &threshold in Threshold::ALL {
+        assert_eq!(threshold.name().parse::<Threshold>(), Ok(threshold));
+        assert!(!threshold.meaning().is_empty(), "{threshold}");
     }
-    assert_eq!(u, t);
-    let err = u.set("median", Some(0.0)).unwrap_err().to_string();
-    assert!(
-        err.contains("median") && err.contains("mean, ema, max, min"),
-        "{err}"
-    );
-    assert_eq!(t.get("median"), None);
+    assert!("median".parse::<Threshold>().is_err());
 }
 
 /// A reproducible stream of deltas with ties and repeats.
@@ -189,26 +181,21 @@ fn every_rule_fills_exactly_the_thresholds_it_names() {
             let mut c = config(kind);
             c.history = history;
             let rule = c.rule();
-            let named: BTreeSet<&str> = rule.thresholds().iter().copied().collect();
+            let named: BTreeSet<Threshold> = rule.thresholds().iter().copied().collect();
             assert_eq!(
                 named.len(),
                 rule.thresholds().len(),
-                "{rule}: repeated names"
-            );
-            assert!(
-                named.iter().all(|n| Thresholds::NAMES.contains(n)),
-                "{rule}: {named:?}"
+                "{rule}: repeated thresholds"
             );
             let mut state = RuleState::new(rule, State::Full).unwrap();
             let mut compared = 0;
             for d in deltas(200) {
                 let a = state.answer(d, State::Full);
-                let filled: BTreeSet<&str> = a
+                let filled: BTreeSet<Threshold> = a
                     .thresholds
-                    .pairs()
-                    .into_iter()
+                    .iter()
                     .filter(|(_, v)| v.is_some())
-                    .map(|(n, _)| n)
+                    .map(|(t, _)| t)
                     .collect();
                 match a.reason {
                     Reason::InsufficientHistory | Reason::Baseline => {
@@ -219,8 +206,8 @@ fn every_rule_fills_exactly_the_thresholds_it_names() {
                         compared += 1;
                     }
                 }
-                // The pairs in the rule's order are its names, in order.
-                let of: Vec<&str> = a.thresholds.of(&rule).map(|p| p.0).collect();
+                // The rule's values, in its order, are its thresholds, in order.
+                let of: Vec<Threshold> = rule.thresholds_of(&a.thresholds).map(|p| p.0).collect();
                 assert_eq!(of, rule.thresholds());
             }
             assert_eq!(compared > 0, !named.is_empty(), "{rule}");

@@ -7,7 +7,7 @@
 
 use std::sync::LazyLock;
 
-use adp_core::{Reason, State, Thresholds};
+use adp_core::{Reason, State, Threshold};
 
 /// The version of the log format this crate writes, and the only one it reads.
 ///
@@ -136,15 +136,17 @@ pub const END_EFFECTOR_POSE_JSONSCHEMA: &str = r#"{
 "#;
 
 /// The `jsonschema` of [`GATE_DECISION_SCHEMA`], version 1. Its states, reasons and
-/// threshold names are `adp-core`'s ([`State`], [`Reason::ALL`], [`Thresholds::NAMES`]),
-/// so the schema cannot disagree with the gate that writes the records.
+/// thresholds are `adp-core`'s ([`State`], [`Reason::ALL`], the [`Threshold`] table, each
+/// with its meaning), so the schema cannot disagree with the gate that writes the records.
 pub static GATE_DECISION_JSONSCHEMA: LazyLock<String> = LazyLock::new(|| {
     let states = [State::Full.as_str(), State::Pruned.as_str()];
     let reasons: Vec<&str> = Reason::ALL.iter().map(|r| r.as_str()).collect();
-    let number_or_null = serde_json::json!({ "type": ["number", "null"] });
-    let thresholds: serde_json::Map<String, serde_json::Value> = Thresholds::NAMES
+    let thresholds: serde_json::Map<String, serde_json::Value> = Threshold::ALL
         .iter()
-        .map(|n| (n.to_string(), number_or_null.clone()))
+        .map(|t| {
+            let property = serde_json::json!({ "type": ["number", "null"] });
+            (t.name().to_string(), property)
+        })
         .collect();
     let schema = serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -257,7 +259,7 @@ mod tests {
             .unwrap()
             .keys()
             .collect();
-        let mut want: Vec<&str> = Thresholds::NAMES.to_vec();
+        let mut want: Vec<&str> = Threshold::ALL.iter().map(|t| t.name()).collect();
         want.sort_unstable();
         assert_eq!(names, want);
     }

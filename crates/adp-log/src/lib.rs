@@ -3,7 +3,8 @@
 //! The project's MCAP log format, its writer, and readers that turn MCAP bytes into typed
 //! events: action chunks, observed end-effector poses and gate decisions. Of the gate it
 //! knows only the vocabulary of its decisions (`adp-core`'s `State`, `Reason` and
-//! `Thresholds`, which the decision record is made of); the gate knows nothing of MCAP.
+//! `Thresholds`, which the decision record is made of, and the `Threshold` table the
+//! `adp.GateDecision` schema lists); the gate knows nothing of MCAP.
 //!
 //! - **Format** ([`format`](mod@format), `docs/log-format.md`): JSON messages with `jsonschema`
 //!   schemas `adp.ActionChunk` (`/adp/actions`), `adp.EndEffectorPose` (`/adp/ee_pose`) and

@@ -5,7 +5,7 @@ mod common;
 
 use std::io::Cursor;
 
-use adp_core::{Reason, State, Thresholds};
+use adp_core::{Reason, State, Threshold, Thresholds};
 
 use adp_log::{
     ChannelUse, ChunkCompression, EpisodeWriter, Event, LogMetadata, LoggedDecision, ReadOptions,
@@ -91,12 +91,9 @@ fn values_survive_bit_for_bit_and_nan_reads_as_nan() {
         state: State::Pruned,
         reason: Reason::MiddlePrune,
         delta: Some(0.012345678901234567),
-        thresholds: Thresholds {
-            mean: None,
-            ema: None,
-            max: Some(0.02),
-            min: Some(0.001),
-        },
+        thresholds: Thresholds::default()
+            .with(Threshold::Max, 0.02)
+            .with(Threshold::Min, 0.001),
         raw: Some(State::Pruned),
         streak: Some(2),
     };
@@ -436,7 +433,7 @@ fn an_unknown_reason_or_state_is_an_error_never_a_fallback() {
         (first.decision.state, first.decision.reason),
         (State::Pruned, Reason::Above)
     );
-    assert_eq!(first.decision.thresholds.max, Some(0.2));
+    assert_eq!(first.decision.thresholds.get(Threshold::Max), Some(0.2));
     assert_eq!(first.decision.closed_window, 2);
     assert_eq!(report.channels[0].errors, 3);
     let why = report.channels[0].first_error.as_deref().unwrap();

@@ -3,7 +3,7 @@
 use std::sync::{Mutex, MutexGuard};
 
 use adp_core::config::{Config, GateConfig, Note, SelectorSettings};
-use adp_core::{Decision, Gate, Reason, State, Thresholds};
+use adp_core::{Decision, Gate, Reason, State, Threshold, Thresholds};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList, PyTuple};
 use serde_json::{Value, json};
@@ -256,7 +256,7 @@ impl PyGate {
                 d.reason.as_str().into_pyobject(py)?.into_any(),
                 nan(d.delta).into_pyobject(py)?.into_any(),
             ];
-            for (_, v) in d.thresholds.pairs() {
+            for (_, v) in d.thresholds.iter() {
                 row.push(nan(v).into_pyobject(py)?.into_any());
             }
             row.push(
@@ -276,7 +276,7 @@ impl PyGate {
             ("reason", "<U20"),
             ("delta", "<f8"),
         ];
-        dtype.extend(Thresholds::NAMES.map(|name| (name, "<f8")));
+        dtype.extend(Threshold::ALL.iter().map(|t| (t.name(), "<f8")));
         dtype.extend([("raw", "<U6"), ("streak", "<i8")]);
         let kwargs = PyDict::new(py);
         kwargs.set_item("dtype", dtype)?;
@@ -487,16 +487,14 @@ fn parse_state(name: &str, s: &str) -> PyResult<State> {
 }
 
 fn unknown_threshold(name: &str) -> String {
-    format!(
-        "unknown threshold {name:?} ({})",
-        Thresholds::NAMES.join(", ")
-    )
+    let names: Vec<&str> = Threshold::ALL.iter().map(|t| t.name()).collect();
+    format!("unknown threshold {name:?} ({})", names.join(", "))
 }
 
 fn thresholds_dict<'py>(py: Python<'py>, t: &Thresholds) -> PyResult<Bound<'py, PyDict>> {
     let dict = PyDict::new(py);
-    for (name, value) in t.pairs() {
-        dict.set_item(name, value)?;
+    for (threshold, value) in t.iter() {
+        dict.set_item(threshold.name(), value)?;
     }
     Ok(dict)
 }
@@ -540,9 +538,10 @@ impl PyDecision {
                     true => None,
                     false => Some(args::float(&v, "thresholds")?),
                 };
-                t.set(&k, v).map_err(|_| {
+                let threshold: Threshold = k.parse().map_err(|_| {
                     errors::value("thresholds", unknown_threshold(&adp_core::error::brief(&k)))
                 })?;
+                t.set(threshold, v);
             }
         }
         Ok(PyDecision(Decision {
@@ -603,25 +602,25 @@ impl PyDecision {
     /// The cumulative mean (`mean` rule).
     #[getter]
     fn mean(&self) -> Option<f64> {
-        self.0.thresholds.mean
+        self.0.thresholds.get(Threshold::Mean)
     }
 
     /// The exponential moving average (`ema` rule).
     #[getter]
     fn ema(&self) -> Option<f64> {
-        self.0.thresholds.ema
+        self.0.thresholds.get(Threshold::Ema)
     }
 
     /// `max(P)` over the previous deltas (`extrema` rule).
     #[getter]
     fn max(&self) -> Option<f64> {
-        self.0.thresholds.max
+        self.0.thresholds.get(Threshold::Max)
     }
 
     /// `min(P)` over the previous deltas (`extrema` rule).
     #[getter]
     fn min(&self) -> Option<f64> {
-        self.0.thresholds.min
+        self.0.thresholds.get(Threshold::Min)
     }
 
     /// The threshold δ had to reach to prune: `max`, else `ema`, else `mean`.
@@ -676,9 +675,9 @@ impl PyDecision {
                 None => "delta=None".into(),
             },
         ];
-        for (name, v) in d.thresholds.pairs() {
+        for (threshold, v) in d.thresholds.iter() {
             if let Some(v) = v {
-                parts.push(format!("{name}={}", py_float(v)));
+                parts.push(format!("{threshold}={}", py_float(v)));
             }
         }
         parts.push(format!("streak={}", d.streak));

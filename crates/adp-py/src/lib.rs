@@ -42,7 +42,7 @@ pub mod _adp {
     #[pymodule_export]
     use crate::logger::PyEpisodeLogger;
     #[pymodule_export]
-    use crate::replay::{PyReplay, failed_report, replay, task_totals};
+    use crate::replay::{PyReplay, episode_columns, failed_report, replay, task_totals};
     #[pymodule_export]
     use crate::score::{PyQuery, score, score_hidden};
     #[pymodule_export]

@@ -15,6 +15,7 @@ use std::sync::{Arc, Mutex};
 use adp_core::config::{Note, Source as Mode};
 use adp_core::{Config, State};
 use adp_log::Event;
+use adp_replay::columns::{Cell, Column, Kind};
 use adp_replay::{
     Configured, EpisodeReport, GateChoice, LogSource, Observer, ObserverError, Opener, Record,
     Records, ReplayError, ReplayOptions,
@@ -399,13 +400,6 @@ pub struct PyReplay {
     initial: State,
 }
 
-fn state_str(s: State) -> &'static str {
-    match s {
-        State::Full => "full",
-        State::Pruned => "pruned",
-    }
-}
-
 #[pymethods]
 impl PyReplay {
     /// The replayed decisions, in window order (`adp.Decision`; window 2 first: window 1
@@ -427,7 +421,7 @@ impl PyReplay {
     /// The state window 1 ran with.
     #[getter]
     fn initial_state(&self) -> &'static str {
-        state_str(self.initial)
+        self.initial.as_str()
     }
 
     /// The report, as `adp-cli replay --report` writes it: the episode's row (`path`,
@@ -453,58 +447,49 @@ impl PyReplay {
         self.report.episode.exit_code
     }
 
-    /// The decisions as NumPy arrays, one per column: `window`, `closed_window`,
-    /// `log_time` (uint64), `state`, `reason`, `raw` (str; `raw` is `""` when absent),
-    /// `pruned` (bool), `delta`, `mean`, `ema`, `max`, `min` (float64, NaN when absent),
-    /// `streak` (uint32).
+    /// The decisions as NumPy arrays, one per column (`adp_replay::columns`): `window`,
+    /// `closed_window`, `log_time` (uint64), `state` (str), `pruned` (bool), `reason`
+    /// (str), `delta` and one per threshold (`mean`, `ema`, `max`, `min`; float64, NaN when
+    /// absent), `raw` (str, `""` when absent), `streak` (uint32).
     fn to_numpy<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let np = py.import("numpy")?;
         let out = PyDict::new(py);
-        let r = &self.records;
-        let u64s = |f: &dyn Fn(&Record) -> u64| r.iter().map(f).collect::<Vec<u64>>();
-        let f64s = |f: &dyn Fn(&Record) -> Option<f64>| {
-            r.iter()
-                .map(|x| f(x).unwrap_or(f64::NAN))
-                .collect::<Vec<f64>>()
-        };
-        let strs = |f: &dyn Fn(&Record) -> &'static str| -> PyResult<Bound<'py, PyAny>> {
-            let list = PyList::new(py, r.iter().map(f))?;
-            np.call_method1("array", (list, "U"))
-        };
-        out.set_item("window", u64s(&|x| x.decision.window).into_pyarray(py))?;
-        out.set_item(
-            "closed_window",
-            u64s(&|x| x.decision.closed_window()).into_pyarray(py),
-        )?;
-        out.set_item("log_time", u64s(&|x| x.log_time).into_pyarray(py))?;
-        out.set_item("state", strs(&|x| state_str(x.decision.state))?)?;
-        out.set_item(
-            "pruned",
-            r.iter()
-                .map(|x| x.decision.state == State::Pruned)
-                .collect::<Vec<bool>>()
-                .into_pyarray(py),
-        )?;
-        out.set_item("reason", strs(&|x| x.decision.reason.as_str())?)?;
-        out.set_item("delta", f64s(&|x| x.decision.delta).into_pyarray(py))?;
-        out.set_item(
-            "mean",
-            f64s(&|x| x.decision.thresholds.mean).into_pyarray(py),
-        )?;
-        out.set_item("ema", f64s(&|x| x.decision.thresholds.ema).into_pyarray(py))?;
-        out.set_item("max", f64s(&|x| x.decision.thresholds.max).into_pyarray(py))?;
-        out.set_item("min", f64s(&|x| x.decision.thresholds.min).into_pyarray(py))?;
-        out.set_item(
-            "raw",
-            strs(&|x| x.decision.raw.map(state_str).unwrap_or(""))?,
-        )?;
-        out.set_item(
-            "streak",
-            r.iter()
-                .map(|x| x.decision.streak)
-                .collect::<Vec<u32>>()
-                .into_pyarray(py),
-        )?;
+        for c in Column::iter() {
+            let cells = self.records.iter().map(|r| c.cell(r));
+            let array = match c.kind() {
+                Kind::U64 => cells
+                    .map(|x| if let Cell::U64(v) = x { v } else { 0 })
+                    .collect::<Vec<u64>>()
+                    .into_pyarray(py)
+                    .into_any(),
+                Kind::U32 => cells
+                    .map(|x| if let Cell::U32(v) = x { v } else { 0 })
+                    .collect::<Vec<u32>>()
+                    .into_pyarray(py)
+                    .into_any(),
+                Kind::Bool => cells
+                    .map(|x| matches!(x, Cell::Bool(true)))
+                    .collect::<Vec<bool>>()
+                    .into_pyarray(py)
+                    .into_any(),
+                Kind::F64 => cells
+                    .map(|x| match x {
+                        Cell::F64(Some(v)) => v,
+                        _ => f64::NAN,
+                    })
+                    .collect::<Vec<f64>>()
+                    .into_pyarray(py)
+                    .into_any(),
+                Kind::Str => {
+                    let texts = cells.map(|x| match x {
+                        Cell::Str(Some(v)) => v,
+                        _ => "",
+                    });
+                    np.call_method1("array", (PyList::new(py, texts)?, "U"))?
+                }
+            };
+            out.set_item(c.name(), array)?;
+        }
         Ok(out)
     }
 
@@ -517,80 +502,29 @@ impl PyReplay {
                  (pip install pyarrow, or pip install \"adp-py[arrow]\"): {e}"
             ))
         })?;
-        let r = &self.records;
-        let d = |x: &Record| x.decision;
-        let columns: Vec<(&str, &str, Bound<'py, PyList>)> = vec![
-            (
-                "window",
-                "uint64",
-                PyList::new(py, r.iter().map(|x| d(x).window))?,
-            ),
-            (
-                "closed_window",
-                "uint64",
-                PyList::new(py, r.iter().map(|x| d(x).closed_window()))?,
-            ),
-            (
-                "log_time",
-                "uint64",
-                PyList::new(py, r.iter().map(|x| x.log_time))?,
-            ),
-            (
-                "state",
-                "string",
-                PyList::new(py, r.iter().map(|x| state_str(d(x).state)))?,
-            ),
-            (
-                "pruned",
-                "bool_",
-                PyList::new(py, r.iter().map(|x| d(x).state == State::Pruned))?,
-            ),
-            (
-                "reason",
-                "string",
-                PyList::new(py, r.iter().map(|x| d(x).reason.as_str()))?,
-            ),
-            (
-                "delta",
-                "float64",
-                PyList::new(py, r.iter().map(|x| d(x).delta))?,
-            ),
-            (
-                "mean",
-                "float64",
-                PyList::new(py, r.iter().map(|x| d(x).thresholds.mean))?,
-            ),
-            (
-                "ema",
-                "float64",
-                PyList::new(py, r.iter().map(|x| d(x).thresholds.ema))?,
-            ),
-            (
-                "max",
-                "float64",
-                PyList::new(py, r.iter().map(|x| d(x).thresholds.max))?,
-            ),
-            (
-                "min",
-                "float64",
-                PyList::new(py, r.iter().map(|x| d(x).thresholds.min))?,
-            ),
-            (
-                "raw",
-                "string",
-                PyList::new(py, r.iter().map(|x| d(x).raw.map(state_str)))?,
-            ),
-            (
-                "streak",
-                "uint32",
-                PyList::new(py, r.iter().map(|x| d(x).streak))?,
-            ),
-        ];
         let arrays = PyDict::new(py);
-        for (name, ty, values) in columns {
+        for c in Column::iter() {
+            let mut values = Vec::with_capacity(self.records.len());
+            for r in &self.records {
+                values.push(match c.cell(r) {
+                    Cell::U64(v) => v.into_pyobject(py)?.into_any(),
+                    Cell::U32(v) => v.into_pyobject(py)?.into_any(),
+                    Cell::Bool(v) => v.into_pyobject(py)?.to_owned().into_any(),
+                    Cell::F64(v) => v.into_pyobject(py)?.into_any(),
+                    Cell::Str(v) => v.into_pyobject(py)?.into_any(),
+                });
+            }
+            let ty = match c.kind() {
+                Kind::U64 => "uint64",
+                Kind::U32 => "uint32",
+                Kind::Bool => "bool_",
+                Kind::F64 => "float64",
+                Kind::Str => "string",
+            };
             let kwargs = PyDict::new(py);
             kwargs.set_item("type", pa.getattr(ty)?.call0()?)?;
-            arrays.set_item(name, pa.call_method("array", (values,), Some(&kwargs))?)?;
+            let values = PyList::new(py, values)?;
+            arrays.set_item(c.name(), pa.call_method("array", (values,), Some(&kwargs))?)?;
         }
         pa.call_method1("table", (arrays,))
     }
@@ -642,4 +576,15 @@ pub fn task_totals<'py>(
         .map_err(|e| errors::value("totals", format!("does not serialise: {e}")))?;
     value["table"] = adp_replay::episode::totals_table(&rows).into();
     convert::json_to_py(py, &value)
+}
+
+/// The columns of an episode's row, in order, each with what it holds (`"int"`,
+/// `"float"` or `"str"`; any may be `None`): the fields of `adp-cli replay --report`'s
+/// rows, as Rust declares them.
+#[pyfunction]
+pub fn episode_columns() -> Vec<(&'static str, &'static str)> {
+    adp_replay::Episode::columns()
+        .into_iter()
+        .map(|(name, kind)| (name, kind.as_str()))
+        .collect()
 }

@@ -176,8 +176,7 @@ impl Mismatch {
                     .into();
             }
             if let Some(d) = r.delta {
-                let t = r.thresholds;
-                if [t.max, t.min, t.ema, t.mean].contains(&Some(d)) {
+                if r.thresholds.values().any(|t| t == d) {
                     return "same δ, and δ equals the threshold it was compared with: a tie \
                             settled differently (ties = reference or paper)"
                         .into();
@@ -626,5 +625,29 @@ mod tests {
         let r = a.finish(false);
         assert!(r.agrees());
         assert_eq!(r.duplicates, 1);
+    }
+
+    #[test]
+    fn a_tie_at_any_threshold_of_the_table_is_named() {
+        for &t in adp_core::Threshold::ALL {
+            let mut a = Audit::new(Tolerance::default());
+            a.logged(logged(5, State::Full, Reason::Below, Some(0.25)));
+            a.replayed(Replayed {
+                thresholds: Thresholds::default().with(t, 0.25),
+                ..replayed(5, State::Pruned, Reason::Above, Some(0.25))
+            });
+            let r = a.finish(false);
+            let cause = r.first().unwrap().cause();
+            assert!(cause.contains("a tie settled differently"), "{t}: {cause}");
+            // δ beside the threshold is no tie.
+            let mut a = Audit::new(Tolerance::default());
+            a.logged(logged(5, State::Full, Reason::Below, Some(0.25)));
+            a.replayed(Replayed {
+                thresholds: Thresholds::default().with(t, 0.2),
+                ..replayed(5, State::Pruned, Reason::Above, Some(0.25))
+            });
+            let cause = a.finish(false).first().unwrap().cause();
+            assert!(!cause.contains("tie"), "{t}: {cause}");
+        }
     }
 }

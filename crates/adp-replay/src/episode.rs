@@ -109,6 +109,163 @@ pub struct Episode {
     pub bytes_read: u64,
 }
 
+/// What a column of the episodes' table holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnKind {
+    /// Whole numbers (counts, the exit code, a window).
+    Int,
+    /// Real numbers (γ, ρ, the FLOPs figures).
+    Float,
+    /// Text (the path, the outcome, the audit's verdict, ...).
+    Text,
+}
+
+impl ColumnKind {
+    /// `int`, `float` or `str`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ColumnKind::Int => "int",
+            ColumnKind::Float => "float",
+            ColumnKind::Text => "str",
+        }
+    }
+}
+
+impl Episode {
+    /// The columns of an episode's row, in order, with what each holds (any of them may
+    /// be absent, `None`): read off the struct's own `Deserialize`, so that the list
+    /// cannot differ from the fields. What `adp.fleet.EPISODE_COLUMNS` is.
+    ///
+    /// ```
+    /// use adp_replay::episode::{ColumnKind, Episode};
+    ///
+    /// let columns = Episode::columns();
+    /// assert_eq!(columns[0], ("path", ColumnKind::Text));
+    /// assert!(columns.contains(&("gamma", ColumnKind::Float)));
+    /// assert!(columns.contains(&("first_divergence", ColumnKind::Int)));
+    /// ```
+    pub fn columns() -> Vec<(&'static str, ColumnKind)> {
+        fields::of::<Episode>()
+    }
+}
+
+/// The fields of a struct and the kind of each, from its `Deserialize`: a deserializer
+/// that hands the struct's visitor each field's name and a placeholder value, noting
+/// which kind of value each field asks for.
+mod fields {
+    use serde::de::value::{Error, StrDeserializer};
+    use serde::de::{self, DeserializeSeed, IntoDeserializer, MapAccess, Visitor};
+    use serde::{Deserialize, forward_to_deserialize_any};
+
+    use super::ColumnKind;
+
+    /// `T`'s fields and their kinds, in declaration order (empty for a type that is not a
+    /// struct of numbers, text and options of them).
+    pub fn of<'de, T: Deserialize<'de>>() -> Vec<(&'static str, ColumnKind)> {
+        let mut probe = Probe::default();
+        match T::deserialize(&mut probe) {
+            Ok(_) => probe.fields.iter().copied().zip(probe.kinds).collect(),
+            Err(_) => Vec::new(),
+        }
+    }
+
+    #[derive(Default)]
+    struct Probe {
+        fields: &'static [&'static str],
+        at: usize,
+        kinds: Vec<ColumnKind>,
+    }
+
+    fn refused<T>() -> Result<T, Error> {
+        Err(de::Error::custom("not a column of numbers or text"))
+    }
+
+    impl<'de> de::Deserializer<'de> for &mut Probe {
+        type Error = Error;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Error> {
+            refused()
+        }
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _name: &'static str,
+            fields: &'static [&'static str],
+            visitor: V,
+        ) -> Result<V::Value, Error> {
+            self.fields = fields;
+            visitor.visit_map(self)
+        }
+        forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes
+            byte_buf option unit unit_struct newtype_struct seq tuple tuple_struct map enum
+            identifier ignored_any
+        }
+    }
+
+    impl<'de> MapAccess<'de> for &mut Probe {
+        type Error = Error;
+        fn next_key_seed<K: DeserializeSeed<'de>>(
+            &mut self,
+            seed: K,
+        ) -> Result<Option<K::Value>, Error> {
+            let Some(name) = self.fields.get(self.at) else {
+                return Ok(None);
+            };
+            self.at += 1;
+            let key: StrDeserializer<'_, Error> = name.into_deserializer();
+            seed.deserialize(key).map(Some)
+        }
+        fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, Error> {
+            seed.deserialize(Value(&mut self.kinds))
+        }
+    }
+
+    /// One field's value: notes its kind, gives a placeholder.
+    struct Value<'a>(&'a mut Vec<ColumnKind>);
+
+    impl Value<'_> {
+        fn note(self, kind: ColumnKind) {
+            self.0.push(kind);
+        }
+    }
+
+    impl<'de> de::Deserializer<'de> for Value<'_> {
+        type Error = Error;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Error> {
+            refused()
+        }
+        fn deserialize_option<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            visitor.visit_some(self)
+        }
+        fn deserialize_u8<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.note(ColumnKind::Int);
+            visitor.visit_u8(0)
+        }
+        fn deserialize_u32<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.note(ColumnKind::Int);
+            visitor.visit_u32(0)
+        }
+        fn deserialize_u64<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.note(ColumnKind::Int);
+            visitor.visit_u64(0)
+        }
+        fn deserialize_f64<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.note(ColumnKind::Float);
+            visitor.visit_f64(0.0)
+        }
+        fn deserialize_string<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.note(ColumnKind::Text);
+            visitor.visit_str("")
+        }
+        fn deserialize_str<V: Visitor<'de>>(self, visitor: V) -> Result<V::Value, Error> {
+            self.deserialize_string(visitor)
+        }
+        forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u16 u128 f32 char bytes byte_buf unit unit_struct
+            newtype_struct seq tuple tuple_struct map struct enum identifier ignored_any
+        }
+    }
+}
+
 /// One skipped part of a log: where, how many, why.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Skipped {
@@ -445,4 +602,39 @@ pub fn totals_table(episodes: &[Episode]) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_columns_are_the_fields_of_a_row_in_order() {
+        let row = serde_json::to_value(EpisodeReport::failed("a/b.mcap", "why").episode).unwrap();
+        let mut names: Vec<&str> = Episode::columns().iter().map(|c| c.0).collect();
+        assert_eq!(names.len(), row.as_object().unwrap().len());
+        assert_eq!(names[..4], ["path", "task", "outcome", "exit_code"]);
+        assert_eq!(names[names.len() - 1], "bytes_read");
+        names.sort_unstable();
+        let keys: Vec<&str> = row
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(names, keys, "serde_json sorts its keys");
+        let kind = |name: &str| {
+            Episode::columns()
+                .into_iter()
+                .find(|c| c.0 == name)
+                .unwrap()
+                .1
+        };
+        assert_eq!(kind("exit_code"), ColumnKind::Int);
+        assert_eq!(kind("flops_saved"), ColumnKind::Float);
+        assert_eq!(kind("error"), ColumnKind::Text);
+        assert_eq!(kind("first_divergence"), ColumnKind::Int);
+        // A type that is not a struct of numbers and text has no columns.
+        assert!(fields::of::<Totals>().is_empty());
+    }
 }

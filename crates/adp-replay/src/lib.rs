@@ -20,6 +20,7 @@
 //! - [`report`]: what a replay yields ([`FileReport`], [`Integrity`]) and its
 //!   [`Outcome`] ([`outcome`]: the exit code it amounts to);
 //! - [`episode`]: one replayed episode as a row of a fleet's table, and totals per task;
+//! - [`columns`]: the decisions as a table (a column per field and per threshold);
 //! - [`cost`]: the FLOPs estimate of a replay (SPEC §7);
 //! - [`error`]: the one error type, [`ReplayError`].
 //!
@@ -43,6 +44,7 @@
 //! ```
 
 pub mod audit;
+pub mod columns;
 pub mod cost;
 pub mod engine;
 pub mod episode;

@@ -1,25 +1,21 @@
-//! CSV: the JSON Lines fields as columns, thresholds flattened (a column per name of
-//! [`Thresholds::NAMES`], whatever the rule, so files of different rules share columns),
-//! empty cells for absent values; numbers in their shortest exact form.
+//! CSV: the columns of the decisions' table ([`Column`]) but `pruned` (the `state`
+//! says it), thresholds flattened (a column per entry of the threshold table, whatever
+//! the rule, so files of different rules share columns), empty cells for absent values;
+//! numbers in their shortest exact form.
 
 use std::io::Write;
 
-use adp_core::Thresholds;
+use adp_replay::columns::{Cell, Column};
 use adp_replay::{Observer, ObserverError, Record};
+
+/// The columns of a row (without the `file` column).
+fn row_columns() -> impl Iterator<Item = Column> {
+    Column::iter().filter(|c| *c != Column::Pruned)
+}
 
 /// The header row's columns (without a `file` column).
 pub fn columns() -> Vec<&'static str> {
-    let mut c = vec![
-        "window",
-        "closed_window",
-        "log_time",
-        "state",
-        "reason",
-        "delta",
-    ];
-    c.extend(Thresholds::NAMES);
-    c.extend(["raw", "streak"]);
-    c
+    row_columns().map(Column::name).collect()
 }
 
 /// A file name as a CSV field (quoted when it needs to be).
@@ -31,40 +27,26 @@ pub fn field(text: &str) -> String {
     }
 }
 
-fn put(out: &mut impl Write, v: Option<f64>) -> std::io::Result<()> {
-    match v {
-        Some(v) => write!(out, ",{v}"),
-        None => out.write_all(b","),
-    }
-}
-
 /// One record as a CSV row (with a leading file column when `file` is given). Writes
 /// straight to `out`, allocating nothing.
 pub fn write_row(out: &mut impl Write, record: &Record, file: Option<&str>) -> std::io::Result<()> {
-    let d = &record.decision;
     if let Some(f) = file {
         write!(out, "{},", field(f))?;
     }
-    write!(
-        out,
-        "{},{},{},{},{}",
-        d.window,
-        d.closed_window(),
-        record.log_time,
-        d.state,
-        d.reason
-    )?;
-    put(out, d.delta)?;
-    for (_, v) in d.thresholds.pairs() {
-        put(out, v)?;
+    for (i, c) in row_columns().enumerate() {
+        if i > 0 {
+            out.write_all(b",")?;
+        }
+        match c.cell(record) {
+            Cell::U64(v) => write!(out, "{v}")?,
+            Cell::U32(v) => write!(out, "{v}")?,
+            Cell::Bool(v) => write!(out, "{v}")?,
+            Cell::F64(Some(v)) => write!(out, "{v}")?,
+            Cell::Str(Some(v)) => out.write_all(v.as_bytes())?,
+            Cell::F64(None) | Cell::Str(None) => {}
+        }
     }
-    writeln!(
-        out,
-        ",{},{}",
-        d.raw.map(|s| s.as_str()).unwrap_or(""),
-        d.streak
-    )?;
-    Ok(())
+    out.write_all(b"\n")
 }
 
 /// An observer that writes CSV rows (the header once, unless `header` is false).
@@ -110,7 +92,7 @@ impl<W: Write> Observer for Csv<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use adp_core::{Decision, Reason, State, Thresholds};
+    use adp_core::{Decision, Reason, State, Threshold, Thresholds};
 
     #[test]
     fn rows() {
@@ -135,6 +117,26 @@ mod tests {
         assert_eq!(
             header(false),
             "window,closed_window,log_time,state,reason,delta,mean,ema,max,min,raw,streak"
+        );
+        let mut out = Vec::new();
+        let record = Record {
+            decision: Decision {
+                state: State::Pruned,
+                reason: Reason::Above,
+                delta: Some(0.25),
+                thresholds: Thresholds::default()
+                    .with(Threshold::Max, 0.2)
+                    .with(Threshold::Min, 1e-7),
+                raw: Some(State::Pruned),
+                streak: 3,
+                ..record.decision
+            },
+            ..record
+        };
+        write_row(&mut out, &record, None).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "2,1,7,pruned,above,0.25,,,0.2,0.0000001,pruned,3\n"
         );
     }
 }

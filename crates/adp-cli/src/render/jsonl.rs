@@ -102,11 +102,9 @@ mod tests {
                 state: State::Pruned,
                 reason: Reason::Above,
                 delta: Some(0.25),
-                thresholds: Thresholds {
-                    max: Some(0.2),
-                    min: Some(0.1),
-                    ..Thresholds::default()
-                },
+                thresholds: Thresholds::default()
+                    .with(adp_core::Threshold::Max, 0.2)
+                    .with(adp_core::Threshold::Min, 0.1),
                 raw: Some(State::Pruned),
                 streak: 2,
             },

@@ -15,7 +15,7 @@
 
 use std::fmt::Write as _;
 
-use adp_core::{Reason, State, Thresholds};
+use adp_core::{Reason, State, Threshold, Thresholds};
 use adp_log::Event;
 use adp_replay::{Observer, ObserverError, Record, Start};
 
@@ -41,8 +41,8 @@ pub struct PlotData {
     pub title: String,
     /// The line under it.
     pub subtitle: String,
-    /// The names of the rule's thresholds, in its order (one line each).
-    pub thresholds: &'static [&'static str],
+    /// The rule's thresholds, in its order (one line each).
+    pub thresholds: &'static [Threshold],
     /// State of window 1.
     pub initial: State,
     /// Closed windows, in order.
@@ -306,7 +306,7 @@ pub fn render(data: &PlotData) -> String {
         .windows
         .iter()
         .flat_map(|w| {
-            let named = data.thresholds.iter().map(|n| w.thresholds.get(n));
+            let named = data.thresholds.iter().map(|&t| w.thresholds.get(t));
             std::iter::once(w.delta).chain(named)
         })
         .flatten()
@@ -406,14 +406,14 @@ pub fn render(data: &PlotData) -> String {
         ),
         "δ of the window",
     );
-    for (i, name) in data.thresholds.iter().enumerate() {
+    for (i, threshold) in data.thresholds.iter().enumerate() {
         let (colour, dash) = threshold_style(i);
         legend(
             &mut s,
             format!(
                 "<line x1=\"0\" y1=\"0\" x2=\"16\" y2=\"0\" stroke=\"{colour}\" stroke-width=\"1.6\" stroke-dasharray=\"{dash}\"/>"
             ),
-            Thresholds::meaning(name).unwrap_or(name),
+            threshold.meaning(),
         );
     }
     let has = |r: Reason| data.windows.iter().any(|w| w.reason == r);
@@ -544,14 +544,14 @@ pub fn render(data: &PlotData) -> String {
     );
 
     // Thresholds.
-    for (i, name) in data.thresholds.iter().enumerate() {
+    for (i, &threshold) in data.thresholds.iter().enumerate() {
         let (colour, dash) = threshold_style(i);
-        for run in steps(&top, data, |w| w.thresholds.get(name).map(|v| v * mm)) {
+        for run in steps(&top, data, |w| w.thresholds.get(threshold).map(|v| v * mm)) {
             s.push_str(&polyline(
                 &run,
                 &format!(
                     "data-threshold=\"{}\" stroke=\"{colour}\" stroke-width=\"1.6\" stroke-dasharray=\"{dash}\"",
-                    esc(name)
+                    esc(threshold.name())
                 ),
             ));
         }
@@ -718,7 +718,7 @@ mod tests {
         let mut data = PlotData {
             title: "t <&>".into(),
             subtitle: "s".into(),
-            thresholds: &["max", "min"],
+            thresholds: &[Threshold::Max, Threshold::Min],
             chunks: 4,
             ..PlotData::default()
         };
@@ -735,11 +735,9 @@ mod tests {
             data.windows.push(WindowMark {
                 window: i as u64 + 1,
                 delta: d,
-                thresholds: Thresholds {
-                    max: Some(0.015),
-                    min: Some(0.005),
-                    ..Thresholds::default()
-                },
+                thresholds: Thresholds::default()
+                    .with(Threshold::Max, 0.015)
+                    .with(Threshold::Min, 0.005),
                 next,
                 reason,
             });

@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 use std::io::Write;
 
+use adp_core::Threshold;
 use adp_core::config::Source;
 use adp_replay::{Observer, ObserverError, Record, Start};
 
@@ -46,20 +47,20 @@ pub fn header(start: &Start<'_>) -> String {
 }
 
 /// The column titles, with a column per threshold of the rule (in its order).
-pub fn column_titles(columns: &[&str]) -> String {
+pub fn column_titles(columns: &[Threshold]) -> String {
     let mut s = format!(
         "{:>6}  {:>9}  {:<6}  {:<20}  {:>10}",
         "window", "t (s)", "state", "reason", "δ"
     );
     for c in columns {
-        let _ = write!(s, "  {c:>10}");
+        let _ = write!(s, "  {:>10}", c.name());
     }
     let _ = write!(s, "  {:>6}", "streak");
     s
 }
 
 /// One row.
-pub fn row(record: &Record, t0: u64, columns: &[&str]) -> String {
+pub fn row(record: &Record, t0: u64, columns: &[Threshold]) -> String {
     let d = &record.decision;
     let t = record.log_time.saturating_sub(t0) as f64 * 1e-9;
     let mut s = format!(
@@ -71,7 +72,7 @@ pub fn row(record: &Record, t0: u64, columns: &[&str]) -> String {
         opt(d.delta, DIGITS)
     );
     for c in columns {
-        let _ = write!(s, "  {:>10}", opt(d.thresholds.get(c), DIGITS));
+        let _ = write!(s, "  {:>10}", opt(d.thresholds.get(*c), DIGITS));
     }
     let _ = write!(s, "  {:>6}", d.streak);
     s
@@ -81,7 +82,7 @@ pub fn row(record: &Record, t0: u64, columns: &[&str]) -> String {
 pub struct Table<W> {
     out: W,
     pending: Option<String>,
-    columns: &'static [&'static str],
+    columns: &'static [Threshold],
     t0: u64,
 }
 
@@ -142,16 +143,14 @@ mod tests {
                 state: State::Pruned,
                 reason: Reason::MiddlePrune,
                 delta: Some(0.0123456),
-                thresholds: Thresholds {
-                    max: Some(0.02),
-                    min: Some(0.01),
-                    ..Thresholds::default()
-                },
+                thresholds: Thresholds::default()
+                    .with(Threshold::Max, 0.02)
+                    .with(Threshold::Min, 0.01),
                 raw: Some(State::Pruned),
                 streak: 1,
             },
         };
-        let cols = ["max", "min"];
+        let cols = [Threshold::Max, Threshold::Min];
         let titles = column_titles(&cols);
         let r = row(&record, 500_000_000, &cols);
         assert_eq!(titles.chars().count(), r.chars().count(), "\n{titles}\n{r}");

@@ -290,10 +290,9 @@ pub fn assert_line(line: &serde_json::Value, d: &Decision) {
     assert_eq!(line["reason"], d.reason.as_str(), "{line}");
     assert_eq!(line["delta"].as_f64(), d.delta, "{line}");
     let t = &line["thresholds"];
-    assert_eq!(t["mean"].as_f64(), d.thresholds.mean, "{line}");
-    assert_eq!(t["ema"].as_f64(), d.thresholds.ema, "{line}");
-    assert_eq!(t["max"].as_f64(), d.thresholds.max, "{line}");
-    assert_eq!(t["min"].as_f64(), d.thresholds.min, "{line}");
+    for (threshold, value) in d.thresholds.iter() {
+        assert_eq!(t[threshold.name()].as_f64(), value, "{line}");
+    }
     assert_eq!(line["raw"].as_str(), d.raw.map(|s| s.as_str()), "{line}");
     assert_eq!(line["streak"], d.streak, "{line}");
 }
