@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pickle
+import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -74,3 +76,31 @@ def test_poses_must_be_numbers() -> None:
 def test_ragged_lists_are_input_type_errors() -> None:
     with pytest.raises(adp.InputTypeError, match="scores: expected a numeric array"):
         adp.select([[1.0, 2.0], [3.0]], 0.5)
+
+
+BAD = "bogus"
+
+
+@pytest.mark.parametrize(
+    ("name", "call"),
+    [
+        ("rounding", lambda: adp.select(np.zeros(4, np.float32), 0.5, rounding=BAD)),
+        ("rounding", lambda: adp.keep_count(0.5, 8, rounding=BAD)),
+        ("rounding", lambda: adp.view_quotas(4, [4, 4], rounding=BAD)),
+        ("rounding", lambda: adp.flops(0.5, 0.4, rounding=BAD)),
+        ("order", lambda: adp.select(np.zeros(4, np.float32), 0.5, order=BAD)),
+        ("scoring", lambda: adp.flops(0.5, 0.4, scoring=BAD)),
+        ("mode", lambda: adp.replay(b"", mode=BAD)),
+        ("compression", lambda: adp.EpisodeLogger("/nonexistent/x.mcap", compression=BAD)),
+        ("state", lambda: adp.Decision(2, BAD, "above")),
+        ("reason", lambda: adp.Decision(2, "full", BAD)),
+        ("raw", lambda: adp.Decision(2, "full", "above", raw=BAD)),
+        ("thresholds", lambda: adp.Decision(2, "full", "above", thresholds={BAD: 0.1})),
+    ],
+)
+def test_every_choice_is_refused_alike(name: str, call: Any) -> None:
+    # One parser per vocabulary, one message for every argument that names a choice.
+    with pytest.raises(adp.InvalidValueError) as e:
+        call()
+    choices = r"'[a-z0-9_-]+'(, '[a-z0-9_-]+')* or '[a-z0-9_-]+'"
+    assert re.fullmatch(rf"{name}: expected {choices}, got \"{BAD}\"", str(e.value)), e.value

@@ -282,7 +282,7 @@ def test_decision_record() -> None:
     assert copy.deepcopy(d) == d
     assert repr(d).startswith(f"Decision(window={d.window}, state='{d.state}', reason='{d.reason}'")
     assert adp.Decision(2, "full", "cold_start") != d
-    with pytest.raises(adp.InvalidValueError, match="reason: expected one of cold_start"):
+    with pytest.raises(adp.InvalidValueError, match="reason: expected .cold_start., .insufficient_history."):
         adp.Decision(2, "full", "because")
     with pytest.raises(adp.InvalidValueError, match="state: expected 'full' or 'pruned'"):
         adp.Decision(2, "half", "above")

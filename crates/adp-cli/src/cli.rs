@@ -8,6 +8,7 @@ use adp_core::config::Source;
 use adp_log::ReadOptions;
 use adp_replay::ReplayError;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
+use strum::VariantArray;
 
 /// The exit codes, shown in `--help` and in the project's CLI docs.
 pub const EXIT_CODES: &str = "\
@@ -162,12 +163,12 @@ impl ReplayArgs {
     }
 }
 
-/// `--mode`: the config's [`Source`] by name.
+/// `--mode`: the config's [`Source`] by its name (`Source`'s own `FromStr`), the names
+/// listed in `--help` in alphabetical order.
 fn source_parser() -> impl TypedValueParser<Value = Source> {
-    PossibleValuesParser::new(["commanded", "observed"]).map(|name| match name.as_str() {
-        "commanded" => Source::Commanded,
-        _ => Source::Observed,
-    })
+    let mut names: Vec<&'static str> = Source::VARIANTS.iter().map(|&s| s.into()).collect();
+    names.sort_unstable();
+    PossibleValuesParser::new(names).try_map(|name| name.parse::<Source>())
 }
 
 /// How `replay` prints its decisions.

@@ -2,12 +2,30 @@
 //! says why (SPEC §4), with the [`Thresholds`] δ was compared with.
 
 use serde::{Deserialize, Serialize};
+use strum::{Display, EnumString, IntoStaticStr, VariantArray};
 
 use crate::threshold::Thresholds;
 
 /// Whether a window runs with full vision or with pruned vision tokens.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+///
+/// Spelled `full` and `pruned` everywhere (`Display`, `FromStr`, serde: one derive each).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Default,
+    Serialize,
+    Deserialize,
+    Display,
+    EnumString,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
 pub enum State {
     /// Every vision token.
     #[default]
@@ -19,10 +37,7 @@ pub enum State {
 impl State {
     /// `"full"` or `"pruned"`.
     pub fn as_str(self) -> &'static str {
-        match self {
-            State::Full => "full",
-            State::Pruned => "pruned",
-        }
+        self.into()
     }
 
     /// Whether this is [`State::Pruned`].
@@ -31,29 +46,24 @@ impl State {
     }
 }
 
-impl std::fmt::Display for State {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl std::str::FromStr for State {
-    type Err = crate::Error;
-    fn from_str(s: &str) -> crate::Result<Self> {
-        match s {
-            "full" => Ok(State::Full),
-            "pruned" => Ok(State::Pruned),
-            other => Err(crate::Error::Value {
-                name: "state",
-                message: format!("expected \"full\" or \"pruned\", got {other:?}"),
-            }),
-        }
-    }
-}
-
-/// Why a decision came out as it did (SPEC §4 names).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// Why a decision came out as it did (SPEC §4 names, e.g. `streak_reset`, in `Display`,
+/// `FromStr` and serde alike).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    Display,
+    EnumString,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum Reason {
     /// One of the first `cold_start` windows: full.
     ColdStart,
@@ -77,50 +87,11 @@ pub enum Reason {
 
 impl Reason {
     /// All reasons, in SPEC order.
-    pub const ALL: [Reason; 9] = [
-        Reason::ColdStart,
-        Reason::InsufficientHistory,
-        Reason::Above,
-        Reason::Below,
-        Reason::MiddleHold,
-        Reason::MiddlePrune,
-        Reason::StreakReset,
-        Reason::InvalidInput,
-        Reason::Baseline,
-    ];
+    pub const ALL: &'static [Reason] = <Reason as VariantArray>::VARIANTS;
 
     /// The SPEC name, e.g. `"streak_reset"`.
     pub fn as_str(self) -> &'static str {
-        match self {
-            Reason::ColdStart => "cold_start",
-            Reason::InsufficientHistory => "insufficient_history",
-            Reason::Above => "above",
-            Reason::Below => "below",
-            Reason::MiddleHold => "middle_hold",
-            Reason::MiddlePrune => "middle_prune",
-            Reason::StreakReset => "streak_reset",
-            Reason::InvalidInput => "invalid_input",
-            Reason::Baseline => "baseline",
-        }
-    }
-}
-
-impl std::fmt::Display for Reason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
-impl std::str::FromStr for Reason {
-    type Err = crate::Error;
-    fn from_str(s: &str) -> crate::Result<Self> {
-        Reason::ALL
-            .into_iter()
-            .find(|r| r.as_str() == s)
-            .ok_or_else(|| crate::Error::Value {
-                name: "reason",
-                message: format!("unknown reason {s:?}"),
-            })
+        self.into()
     }
 }
 

@@ -38,6 +38,7 @@
 //! ```
 
 use serde::{Deserialize, Serialize};
+use strum::{Display, EnumString, IntoStaticStr, VariantArray};
 
 use crate::error::{Error, Result};
 use crate::score::Heads;
@@ -77,8 +78,23 @@ impl SequenceLayout {
 }
 
 /// How the scoring cost `F_score` is counted (see the module docs).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    Display,
+    EnumString,
+    IntoStaticStr,
+    VariantArray,
+)]
 #[serde(rename_all = "lowercase")]
+#[strum(serialize_all = "lowercase")]
 pub enum Scoring {
     /// The paper's count: projections and per-head `Q·Kᵀ`.
     #[default]

@@ -6,9 +6,11 @@
 use std::collections::BTreeSet;
 
 use adp_core::config::{GateConfig, RuleKind, Source};
+use adp_core::flops::Scoring;
 use adp_core::kinematics::{EulerOrder, Frame, RotationParam};
 use adp_core::motion::{Accumulation, Distance};
 use adp_core::rule::{History, Middle, Rule, RuleState, Ties};
+use adp_core::select::{Order, Rounding};
 use adp_core::{Reason, State, Threshold, Thresholds};
 use serde::Serialize;
 use strum::VariantArray;
@@ -49,14 +51,41 @@ fn every_config_enum_displays_as_the_config_spells_it() {
     assert_display_is_config_spelling(Frame::VARIANTS);
     assert_display_is_config_spelling(EulerOrder::VARIANTS);
     assert_display_is_config_spelling(Source::VARIANTS);
-    assert_display_is_config_spelling(&Reason::ALL);
-    assert_display_is_config_spelling(&[State::Full, State::Pruned]);
+    assert_display_is_config_spelling(Reason::ALL);
+    assert_display_is_config_spelling(State::VARIANTS);
+    assert_display_is_config_spelling(Rounding::VARIANTS);
+    assert_display_is_config_spelling(Order::VARIANTS);
+    assert_display_is_config_spelling(Scoring::VARIANTS);
     let rotations: Vec<RotationParam> = EulerOrder::VARIANTS
         .iter()
         .map(|&o| RotationParam::Euler(o))
         .chain([RotationParam::AxisAngle])
         .collect();
     assert_display_is_config_spelling(&rotations);
+}
+
+/// The vocabulary the bindings and the command line parse: each name parses back to its
+/// value, by the enum's own `FromStr`, and nothing else does.
+fn assert_parses_as_it_displays<T>(all: &[T])
+where
+    T: std::fmt::Display + std::str::FromStr + PartialEq + std::fmt::Debug,
+{
+    for v in all {
+        assert_eq!(v.to_string().parse::<T>().ok().as_ref(), Some(v), "{v:?}");
+        assert!(format!("{v}!").parse::<T>().is_err(), "{v:?}");
+    }
+}
+
+#[test]
+fn every_parsed_enum_parses_what_it_displays() {
+    assert_parses_as_it_displays(State::VARIANTS);
+    assert_parses_as_it_displays(Reason::ALL);
+    assert_parses_as_it_displays(Source::VARIANTS);
+    assert_parses_as_it_displays(Rounding::VARIANTS);
+    assert_parses_as_it_displays(Order::VARIANTS);
+    assert_parses_as_it_displays(Scoring::VARIANTS);
+    assert_parses_as_it_displays(Threshold::ALL);
+    assert!("Full".parse::<State>().is_err(), "names are case-sensitive");
 }
 
 #[test]

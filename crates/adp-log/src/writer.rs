@@ -17,17 +17,29 @@ use crate::format::{
     GATE_DECISION_SCHEMA, METADATA_NAME, POSE_TOPIC,
 };
 
-/// How MCAP chunks are compressed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// How MCAP chunks are compressed: `lz4`, `zstd` or `none` (`Display`, `FromStr`).
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    strum::Display,
+    strum::EnumString,
+    strum::IntoStaticStr,
+    strum::VariantArray,
+)]
+#[strum(serialize_all = "lowercase")]
 pub enum ChunkCompression {
-    /// No compression.
-    None,
     /// LZ4 frames.
     Lz4,
     /// Zstandard (the default): the smallest files, and as fast to read back as LZ4 in this
     /// crate's measurements, because there are fewer bytes to move.
     #[default]
     Zstd,
+    /// No compression.
+    None,
 }
 
 impl ChunkCompression {

@@ -1,4 +1,5 @@
-//! Scalar arguments (integers, floats, strings) read with adp's exceptions.
+//! Scalar arguments (integers, floats, strings, names of a choice) read with adp's
+//! exceptions.
 //!
 //! pyo3's own extraction raises a bare `TypeError` or `OverflowError` (`Gate(None)`,
 //! `history_limit=-1`, `decide("x")`); every argument here is read through these
@@ -7,10 +8,13 @@
 //! naming the argument, and the value is quoted at most [`adp_core::error::BRIEF_CHARS`]
 //! characters long.
 
+use std::str::FromStr;
+
 use adp_core::error::brief;
 use pyo3::exceptions::PyOverflowError;
 use pyo3::prelude::*;
 use pyo3::types::{PyFloat, PyInt, PyString};
+use strum::VariantArray;
 
 use crate::convert;
 use crate::errors;
@@ -82,6 +86,39 @@ pub fn text(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<String> {
             name,
             format!("expected a str, got {}", convert::type_name(obj)),
         )),
+    }
+}
+
+/// A name among the variants of `T` (`rounding="paper"`, `mode="observed"`), parsed by
+/// `T`'s own `FromStr` (the spelling of its `Display`, config and logs). Every argument
+/// that names a choice is read here, so each says the same when the name is unknown:
+/// `rounding: expected 'official' or 'paper', got "x"`.
+///
+/// # Errors
+/// `adp.InvalidValueError` naming the argument and the choices.
+pub fn choice<T>(value: &str, name: &str) -> PyResult<T>
+where
+    T: VariantArray + FromStr + Copy + Into<&'static str>,
+{
+    value.parse().map_err(|_| {
+        errors::value(
+            name,
+            format!(
+                "expected {}, got {}",
+                alternatives(T::VARIANTS),
+                brief(&format!("{value:?}"))
+            ),
+        )
+    })
+}
+
+/// `'a'`, `'a' or 'b'`, `'a', 'b' or 'c'`.
+fn alternatives<T: Copy + Into<&'static str>>(all: &[T]) -> String {
+    let names: Vec<String> = all.iter().map(|&v| format!("'{}'", v.into())).collect();
+    match names.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
     }
 }
 

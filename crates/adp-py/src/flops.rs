@@ -37,22 +37,6 @@ fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
     Ok(model)
 }
 
-fn scoring(s: &str) -> PyResult<Scoring> {
-    match s {
-        "naive" => Ok(Scoring::Naive),
-        "factorised" => Ok(Scoring::Factorised),
-        "cached" => Ok(Scoring::Cached),
-        "free" => Ok(Scoring::Free),
-        other => Err(errors::value(
-            "scoring",
-            format!(
-                "expected 'naive', 'factorised', 'cached' or 'free', got {}",
-                adp_core::error::brief(&format!("{other:?}"))
-            ),
-        )),
-    }
-}
-
 /// The cost model (SPEC §7) for keep ratio `ratio` and a share `pruned_share` of pruned
 /// forwards: per layer `F(S) = 2·S²·D + 4·S·D² + 6·S·D·M`, `F_base = H·F(S)`,
 /// `F_ADP = F_score + H·F(S')` with `S' = S − L_vis + k`, and the FLOPs ratio
@@ -83,20 +67,9 @@ pub fn flops<'py>(
         _ => ModelCost::preset("openvla-oft-7b")
             .ok_or_else(|| errors::config("the openvla-oft-7b preset is missing"))?,
     };
-    let rounding = match rounding.as_str() {
-        "official" => adp_core::select::Rounding::Official,
-        "paper" => adp_core::select::Rounding::Paper,
-        other => {
-            return Err(errors::value(
-                "rounding",
-                format!(
-                    "expected 'official' or 'paper', got {}",
-                    adp_core::error::brief(&format!("{other:?}"))
-                ),
-            ));
-        }
-    };
-    let report = core(model.report(ratio, pruned_share, rounding, self::scoring(&scoring)?))?;
+    let rounding = args::choice(&rounding, "rounding")?;
+    let scoring: Scoring = args::choice(&scoring, "scoring")?;
+    let report = core(model.report(ratio, pruned_share, rounding, scoring))?;
     let value = serde_json::to_value(report)
         .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
     convert::json_to_py(py, &value)

@@ -474,23 +474,6 @@ fn name(value: serde_json::Result<Value>) -> String {
 #[derive(Clone, PartialEq)]
 pub struct PyDecision(pub Decision);
 
-fn parse_state(name: &str, s: &str) -> PyResult<State> {
-    s.parse().map_err(|_| {
-        errors::value(
-            name,
-            format!(
-                "expected 'full' or 'pruned', got {}",
-                adp_core::error::brief(&format!("{s:?}"))
-            ),
-        )
-    })
-}
-
-fn unknown_threshold(name: &str) -> String {
-    let names: Vec<&str> = Threshold::ALL.iter().map(|t| t.name()).collect();
-    format!("unknown threshold {name:?} ({})", names.join(", "))
-}
-
 fn thresholds_dict<'py>(py: Python<'py>, t: &Thresholds) -> PyResult<Bound<'py, PyDict>> {
     let dict = PyDict::new(py);
     for (threshold, value) in t.iter() {
@@ -514,16 +497,7 @@ impl PyDecision {
         #[pyo3(from_py_with = args::streak)] streak: u32,
     ) -> PyResult<Self> {
         let (state, reason, raw) = (state.as_str(), reason.as_str(), raw.as_deref());
-        let reason: Reason = reason.parse().map_err(|_| {
-            errors::value(
-                "reason",
-                format!(
-                    "expected one of {}, got {}",
-                    Reason::ALL.map(Reason::as_str).join(", "),
-                    adp_core::error::brief(&format!("{reason:?}"))
-                ),
-            )
-        })?;
+        let reason: Reason = args::choice(reason, "reason")?;
         let mut t = Thresholds::default();
         if let Some(d) = thresholds.filter(|d| !d.is_none()) {
             let d = d.cast::<PyDict>().map_err(|_| {
@@ -538,19 +512,17 @@ impl PyDecision {
                     true => None,
                     false => Some(args::float(&v, "thresholds")?),
                 };
-                let threshold: Threshold = k.parse().map_err(|_| {
-                    errors::value("thresholds", unknown_threshold(&adp_core::error::brief(&k)))
-                })?;
+                let threshold: Threshold = args::choice(&k, "thresholds")?;
                 t.set(threshold, v);
             }
         }
         Ok(PyDecision(Decision {
             window,
-            state: parse_state("state", state)?,
+            state: args::choice(state, "state")?,
             reason,
             delta,
             thresholds: t,
-            raw: raw.map(|r| parse_state("raw", r)).transpose()?,
+            raw: raw.map(|r| args::choice(r, "raw")).transpose()?,
             streak,
         }))
     }

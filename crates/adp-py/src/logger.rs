@@ -146,18 +146,6 @@ fn lock_exclusive(_file: &File) -> std::io::Result<()> {
     Ok(())
 }
 
-fn compression(s: &str) -> PyResult<ChunkCompression> {
-    match s {
-        "lz4" => Ok(ChunkCompression::Lz4),
-        "zstd" => Ok(ChunkCompression::Zstd),
-        "none" => Ok(ChunkCompression::None),
-        other => Err(errors::value(
-            "compression",
-            format!("expected 'lz4', 'zstd' or 'none', got {other:?}"),
-        )),
-    }
-}
-
 #[pymethods]
 impl PyEpisodeLogger {
     #[new]
@@ -191,7 +179,7 @@ impl PyEpisodeLogger {
             })?),
         };
         let options = WriterOptions {
-            compression: self::compression(&compression)?,
+            compression: args::choice::<ChunkCompression>(&compression, "compression")?,
             ..WriterOptions::default()
         };
         let mut meta = LogMetadata::new();

@@ -24,6 +24,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes, PyDict, PyList, PyString};
 
+use crate::args;
 use crate::convert::{self, type_name};
 use crate::errors::{self, ConfigError, InvalidValueError, LogError};
 use crate::gate::PyDecision;
@@ -330,19 +331,7 @@ pub fn replay(
 ) -> PyResult<PyReplay> {
     let held: Held = Arc::new(Mutex::new(None));
     let (source, label) = source_of(source, label, &held)?;
-    let mode = match mode {
-        None => None,
-        Some(m) => Some(match m {
-            "commanded" => Mode::Commanded,
-            "observed" => Mode::Observed,
-            other => {
-                return Err(errors::value(
-                    "mode",
-                    format!("expected 'commanded' or 'observed', got {other:?}"),
-                ));
-            }
-        }),
-    };
+    let mode: Option<Mode> = mode.map(|m| args::choice(m, "mode")).transpose()?;
     if omega == Some(0) {
         return Err(errors::value("omega", "must be at least 1"));
     }

@@ -1,41 +1,13 @@
 //! `adp.select`, `adp.select_batch`, `adp.keep_count`, `adp.view_quotas`: which vision
 //! tokens to keep (SPEC §6), over `adp_core::select`.
 
-use adp_core::select::{self as core_select, BatchMode, Order, Rounding, SelectConfig};
+use adp_core::select::{self as core_select, BatchMode, SelectConfig};
 use numpy::{IntoPyArray, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyInt, PyList, PyString, PyTuple};
 
 use crate::errors::{self, core};
 use crate::{args, convert};
-
-fn rounding(s: &str) -> PyResult<Rounding> {
-    match s {
-        "official" => Ok(Rounding::Official),
-        "paper" => Ok(Rounding::Paper),
-        other => Err(errors::value(
-            "rounding",
-            format!(
-                "expected 'official' or 'paper', got {}",
-                adp_core::error::brief(&format!("{other:?}"))
-            ),
-        )),
-    }
-}
-
-fn order(s: &str) -> PyResult<Order> {
-    match s {
-        "position" => Ok(Order::Position),
-        "score" => Ok(Order::Score),
-        other => Err(errors::value(
-            "order",
-            format!(
-                "expected 'position' or 'score', got {}",
-                adp_core::error::brief(&format!("{other:?}"))
-            ),
-        )),
-    }
-}
 
 /// View weights: `None`, `"0.4:0.6"`, or a sequence of numbers.
 fn split(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
@@ -94,8 +66,8 @@ fn config(
 ) -> PyResult<SelectConfig> {
     Ok(SelectConfig {
         ratio,
-        rounding: rounding(rounding_arg)?,
-        order: order(order_arg)?,
+        rounding: args::choice(rounding_arg, "rounding")?,
+        order: args::choice(order_arg, "order")?,
         split: split(split_arg)?,
         views: views(views_arg, len)?,
         batch,
@@ -207,7 +179,7 @@ pub fn keep_count(
     core(core_select::keep_count(
         ratio,
         length,
-        self::rounding(&rounding)?,
+        args::choice(&rounding, "rounding")?,
     ))
 }
 
@@ -231,6 +203,6 @@ pub fn view_quotas(
         k,
         &views,
         split.as_deref(),
-        self::rounding(&rounding)?,
+        args::choice(&rounding, "rounding")?,
     ))
 }

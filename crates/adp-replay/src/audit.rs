@@ -77,9 +77,13 @@ impl Replayed {
     }
 }
 
-/// What kind of difference a mismatch is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// What kind of difference a mismatch is (`differs`, `missing_in_replay`,
+/// `missing_in_log`: `Display` and serde).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, strum::Display, strum::IntoStaticStr,
+)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum Kind {
     /// Both decided the window, differently.
     Differs,

@@ -16,7 +16,7 @@ use std::path::Path;
 use adp_log::ReadReport;
 use serde::{Deserialize, Serialize};
 
-use crate::audit::{self, Kind};
+use crate::audit;
 use crate::cost::{self, Estimate};
 use crate::outcome::Outcome;
 use crate::report::{FileReport, Integrity};
@@ -357,14 +357,9 @@ fn skipped(read: &ReadReport) -> Vec<Skipped> {
 }
 
 fn mismatch_row(m: &audit::Mismatch) -> MismatchRow {
-    let kind = match m.kind {
-        Kind::Differs => "differs",
-        Kind::MissingInReplay => "missing_in_replay",
-        Kind::MissingInLog => "missing_in_log",
-    };
     MismatchRow {
         window: m.window,
-        kind: kind.into(),
+        kind: m.kind.to_string(),
         what: m.what(),
         logged_state: m.logged.map(|l| l.state.to_string()),
         logged_reason: m.logged.and_then(|l| l.reason).map(|r| r.to_string()),

@@ -1,7 +1,9 @@
 //! How a replay ended, short of an error, and the exit code `adp-cli` gives it.
 
-/// The outcome of a command that ran to its end.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The outcome of a command that ran to its end, named `success`, `mismatch`,
+/// `damaged` or `failed` (`Display`, as an episode's row names it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, strum::Display, strum::IntoStaticStr)]
+#[strum(serialize_all = "lowercase")]
 pub enum Outcome {
     /// Everything replayed and, when audited, agreed (exit 0).
     Success,
@@ -26,12 +28,7 @@ impl Outcome {
 
     /// `success`, `mismatch`, `damaged` or `failed`, as an episode's row names it.
     pub fn name(self) -> &'static str {
-        match self {
-            Outcome::Success => "success",
-            Outcome::Mismatch => "mismatch",
-            Outcome::Damaged => "damaged",
-            Outcome::Failed => "failed",
-        }
+        self.into()
     }
 
     fn severity(self) -> u8 {
@@ -66,6 +63,10 @@ mod tests {
         assert_eq!(
             [Success, Damaged, Mismatch, Failed].map(Outcome::exit_code),
             [0, 3, 1, 2]
+        );
+        assert_eq!(
+            [Success, Damaged, Mismatch, Failed].map(Outcome::name),
+            ["success", "damaged", "mismatch", "failed"]
         );
     }
 }
