@@ -1,6 +1,6 @@
 //! Selector benchmarks at OpenVLA-OFT shapes (Llama-2-7B layer 0: D = 4096, 32 heads of
 //! 128, 35 text tokens, 512 vision tokens as 2 views × 256, f32), each beside its floor:
-//! a streaming sum over the same bytes (`adp_core::score::stream_sum`, same SIMD and
+//! a streaming sum over the same bytes (`adp_core::score::floor::stream_sum`, same SIMD and
 //! threading as the scoring pass), measured in the same run.
 //!
 //! ```text
@@ -30,7 +30,8 @@ mod common;
 use std::hint::black_box;
 use std::time::Duration;
 
-use adp::core::score::{Heads, LayerWeights, Query, naive, score_projections, stream_sum};
+use adp::core::score::floor::stream_sum;
+use adp::core::score::{Heads, LayerWeights, Query, naive, score_projections};
 use adp::core::select::SelectConfig;
 use criterion::{BenchmarkGroup, Criterion, Throughput, criterion_group, measurement::WallTime};
 

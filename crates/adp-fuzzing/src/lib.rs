@@ -7,7 +7,7 @@
 
 use adp_core::config::{Config, GateConfig, PRESETS};
 use adp_core::{Gate, Reason, State};
-use adp_log::cdr::{CdrPlan, CdrValues};
+use adp_log::decode::cdr::{CdrPlan, CdrValues};
 use adp_log::path::FieldPath;
 use adp_log::ros2msg::MessageDefinition;
 use std::sync::Arc;

@@ -15,9 +15,9 @@
 //! - **Reading**: [`EventReader`] streams [`Event`]s in log-time order from the project's
 //!   JSON, Foxglove `PoseInFrame`/`Pose` JSON, and ROS 2 CDR (`Float32MultiArray`,
 //!   `Float64MultiArray`, `PoseStamped`, `Pose`, or any message through a field path),
-//!   decoding CDR from the `ros2msg` definitions the log carries ([`ros2msg`], [`cdr`]);
-//!   no ROS install is needed. Damage never loses the events before it: the
-//!   [`ReadReport`] says what was skipped and where the data ended ([`Ending`]).
+//!   decoding CDR from the `ros2msg` definitions the log carries ([`ros2msg`],
+//!   [`decode::cdr`]); no ROS install is needed. Damage never loses the events before
+//!   it: the [`ReadReport`] says what was skipped and where the data ended ([`Ending`]).
 //!   [`inspect`] reports every channel and whether replay can use it.
 //! - **Windowing** ([`window`]): [`Windower`] cuts events into windows as they stream by
 //!   (SPEC §1), allocation-free; [`WindowCollector`] gathers them into owned [`Window`]s.
@@ -53,7 +53,6 @@
 //! # Ok::<(), adp_log::Error>(())
 //! ```
 
-pub mod cdr;
 mod copy;
 pub mod decode;
 mod error;
@@ -62,6 +61,7 @@ pub mod format;
 pub mod path;
 mod reader;
 mod reorder;
+mod report;
 pub mod ros2msg;
 mod walk;
 pub mod window;
@@ -75,10 +75,8 @@ pub use event::{
     PoseEvent,
 };
 pub use format::FORMAT_VERSION;
-pub use reader::{
-    ChannelReport, ChannelUse, EventCounts, EventReader, MAX_CAUSES, ReadOptions, ReadReport,
-    Undecodable, inspect, inspect_reader, read_events,
-};
+pub use reader::{EventReader, ReadOptions, inspect, inspect_reader, read_events};
+pub use report::{ChannelReport, ChannelUse, EventCounts, MAX_CAUSES, ReadReport, Undecodable};
 pub use walk::{Damage, EndReason, EndedEarly, Ending};
 pub use window::{
     Input, Opening, Window, WindowCollector, WindowEnd, WindowSink, Windower, Windowing, windows,

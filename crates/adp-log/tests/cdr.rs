@@ -4,7 +4,7 @@
 
 mod common;
 
-use adp_log::cdr::{CdrPlan, CdrValues};
+use adp_log::decode::cdr::{CdrPlan, CdrValues};
 use adp_log::path::FieldPath;
 use adp_log::ros2msg::{ArrayKind, BaseType, MessageDefinition, Primitive};
 use adp_log::{ChannelUse, Event, ReadOptions, Role};

@@ -566,16 +566,20 @@ pub fn score_hidden(
     Query::build(text, text_len, weights, heads)?.scores(vision, vision_len)
 }
 
-/// Sums `data` in one streaming pass with the SIMD dispatch, blocking and threading of
-/// [`Query::score`]: the memory-bandwidth floor the scoring benchmarks compare against
-/// (a pass that reads the same bytes and does the least work per byte).
-///
-/// # Example
-/// ```
-/// assert_eq!(adp_core::score::stream_sum(&[1.0, 2.0, 3.5]), 6.5);
-/// ```
-pub fn stream_sum(data: &[f32]) -> f64 {
-    kernel::stream_sum(data)
+/// Benchmark support, not part of the API (hidden from the docs, free to change): the
+/// floor the scoring benchmarks compare against.
+#[doc(hidden)]
+pub mod floor {
+    /// Sums `data` in one streaming pass with the SIMD dispatch, blocking and threading of
+    /// [`Query::score`](super::Query::score): the memory-bandwidth floor (a pass that
+    /// reads the same bytes and does the least work per byte).
+    ///
+    /// ```
+    /// assert_eq!(adp_core::score::floor::stream_sum(&[1.0, 2.0, 3.5]), 6.5);
+    /// ```
+    pub fn stream_sum(data: &[f32]) -> f64 {
+        super::kernel::stream_sum(data)
+    }
 }
 
 /// `1 / sqrt(mean(x²) + ε)`, the sum of squares in `f64`.

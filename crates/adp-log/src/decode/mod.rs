@@ -18,6 +18,9 @@
 //! other fields in order), or an array of 3 (position) or 7 (position then quaternion
 //! `x, y, z, w`) numbers. Without a field path the message itself is searched that way, so
 //! a channel named as the pose topic usually needs none.
+//!
+//! ROS 2 messages are decoded from the `ros2msg` definitions the log carries by [`cdr`]
+//! (only `ros2` uses it): no ROS install is needed.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,6 +32,7 @@ use crate::format::{
 };
 use crate::path::FieldPath;
 
+pub mod cdr;
 mod fastjson;
 mod json;
 mod layout;

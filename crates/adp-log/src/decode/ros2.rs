@@ -1,10 +1,10 @@
-//! ROS 2 channels: a CDR plan (see [`crate::cdr`]) compiled from the channel's `ros2msg`
+//! ROS 2 channels: a CDR plan (see [`cdr`](super::cdr)) compiled from the channel's `ros2msg`
 //! definition for the fields a role needs, and the mapping of the decoded numbers onto a
 //! chunk (`MultiArray` layout or a flat array) or a pose (`Pose`-like message, or 3 or 7
 //! numbers).
 
+use super::cdr::{self, CdrPlan, CdrValues, Target};
 use super::layout::{pose_from_numbers, rows_from_layout};
-use crate::cdr::{self, CdrPlan, CdrValues, Target};
 use crate::error::{DecodeError, Error, Result};
 use crate::event::{ChunkEvent, Event, PoseEvent};
 use crate::path::FieldPath;
