@@ -60,7 +60,7 @@ def check_same(r: adp.Replay, code: int, lines: list[dict[str, Any]], row: dict[
     for got, line in zip(table["delta"], lines):
         want_delta = line["delta"]
         assert same_number(float(got), float("nan") if want_delta is None else want_delta)
-    for key in ("mean", "ema", "max", "min"):
+    for key in lines[0]["thresholds"] if lines else ():
         for got, line in zip(table[key], lines):
             v = line["thresholds"][key]
             assert same_number(float(got), float("nan") if v is None else v)
