@@ -1,6 +1,7 @@
 //! Properties of SPEC §2 over random chunks (proptest): forward kinematics against plain
-//! 4×4 homogeneous products, arc = Σ‖v_u‖ in the body and decoupled frames, net ≤ arc,
-//! and decisions invariant to scaling every translation.
+//! 4×4 homogeneous products, arc = Σ‖v_u‖ in the body and decoupled frames, arc and net
+//! against their sums written out, net ≤ arc, and decisions invariant to scaling every
+//! translation.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::Gate;
@@ -154,6 +155,12 @@ fn rotations() -> impl Strategy<Value = RotationParam> {
     ]
 }
 
+/// `‖b − a‖`.
+fn length(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+}
+
 fn norms(chunk: &[f64]) -> f64 {
     chunk
         .chunks_exact(7)
@@ -193,12 +200,22 @@ proptest! {
         prop_assert!((d - arc).abs() <= 1e-12 * arc.max(1e-9), "{d} vs {arc}");
     }
 
+    /// `arc` and `net` of the crate's FK positions against the same sums written out over
+    /// the homogeneous-product positions (`Σ_t ‖p_{t+1} − p_t‖`, `‖p_ω − p_0‖`), then
+    /// `net ≤ arc`.
     #[test]
-    fn net_never_exceeds_arc(frame in frames(), rotation in rotations(), chunk in chunk_strategy(16)) {
+    fn net_and_arc_as_written_out_and_net_never_exceeds_arc(
+        frame in frames(), rotation in rotations(), chunk in chunk_strategy(16)
+    ) {
         let k = Kinematics { frame, rotation, ..Kinematics::default() };
         let points = fk_crate(&k, &chunk);
         let arc = Motion { distance: Distance::Arc, ..Motion::default() }.of_positions(&points);
         let net = Motion { distance: Distance::Net, ..Motion::default() }.of_positions(&points);
+        let want = fk_homogeneous(frame, rotation, &chunk);
+        let want_arc: f64 = want.windows(2).map(|w| length(w[0], w[1])).sum();
+        let want_net = length(want[0], want[want.len() - 1]);
+        prop_assert!((arc - want_arc).abs() <= 1e-12 * want_arc.max(1e-9), "arc {arc} vs {want_arc}");
+        prop_assert!((net - want_net).abs() <= 1e-12 * want_net.max(1e-9), "net {net} vs {want_net}");
         prop_assert!(net <= arc * (1.0 + 1e-12) + 1e-15, "net {net} > arc {arc}");
     }
 
