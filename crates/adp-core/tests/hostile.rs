@@ -1,9 +1,8 @@
 //! Hostile inputs to the gate, the config readers, the selector's quotas and the cost
-//! model: each is an error or a fail-safe decision, promptly, with a short message, and
-//! a refused input changes nothing.
+//! model: each is an error or a fail-safe decision, with a short message, after bounded
+//! work (bytes read, not seconds: a hang is left to the harness's timeout), and a refused
+//! input changes nothing.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
-
-use std::time::{Duration, Instant};
 
 use adp_core::config::{Config, GateConfig};
 use adp_core::flops::ModelCost;
@@ -97,9 +96,9 @@ fn forgetting_close_window_keeps_memory_bounded() {
 }
 
 #[test]
-fn view_quotas_with_a_huge_total_return_promptly() {
-    // Before: Σ quotas overflowed (2⁶³ + 2⁶³) and the repair loop counted up from 0.
-    let start = Instant::now();
+fn view_quotas_with_a_huge_total_are_clipped_to_the_views() {
+    // Before: Σ quotas overflowed (2⁶³ + 2⁶³) and the repair loop counted up from 0 (an
+    // overflow panic in a debug build, a hang in a release one).
     for rounding in [Rounding::Official, Rounding::Paper] {
         for k in [usize::MAX, usize::MAX - 1, usize::MAX / 2 + 1] {
             let quotas = view_quotas(k, &[1, 1], None, rounding).unwrap();
@@ -108,7 +107,6 @@ fn view_quotas_with_a_huge_total_return_promptly() {
             assert_eq!(quotas, [3, 5, 7], "k = {k}");
         }
     }
-    assert!(start.elapsed() < Duration::from_secs(1));
 }
 
 #[test]
@@ -211,10 +209,8 @@ fn toml_nan_is_reported_as_nan() {
 
 #[test]
 fn config_files_are_read_with_a_size_cap() {
-    let start = Instant::now();
     let err = Config::from_path("/dev/zero").unwrap_err().to_string();
     assert!(err.contains("larger than"), "{err}");
-    assert!(start.elapsed() < Duration::from_secs(5));
     let dir = std::env::temp_dir().join(format!("adp-hostile-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let big = dir.join("big.json");
@@ -222,6 +218,52 @@ fn config_files_are_read_with_a_size_cap() {
     assert!(Config::from_path(&big).is_err());
     assert!(Config::from_path(&dir).is_err(), "a directory");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The cap bounds what is read, not only what is kept: a FIFO fed up to 16 caps' worth of
+/// spaces gives up at the cap, so the feeder gets no further than the cap plus the pipe's
+/// buffer.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_config_reader_stops_reading_at_the_cap() {
+    use adp_core::config::MAX_CONFIG_BYTES;
+    use std::io::Write;
+
+    let dir = std::env::temp_dir().join(format!("adp-hostile-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("config.toml");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo {}", fifo.display());
+    let limit = 16 * MAX_CONFIG_BYTES;
+    let feeder = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            let mut f = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+            let block = vec![b' '; 4096];
+            let mut written = 0_u64;
+            // Stops when the reader has closed its end (EPIPE; the test harness ignores
+            // SIGPIPE) or at the limit.
+            while written < limit {
+                match f.write(&block) {
+                    Ok(n) => written += n as u64,
+                    Err(_) => break,
+                }
+            }
+            written
+        })
+    };
+    let err = Config::from_path(&fifo).unwrap_err().to_string();
+    let written = feeder.join().unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(err.contains("larger than"), "{err}");
+    // A pipe buffers at most 1 MiB (Linux's default maximum, `fs.pipe-max-size`).
+    assert!(
+        written <= MAX_CONFIG_BYTES + 1 + (1 << 20),
+        "{written} bytes fed to a reader capped at {MAX_CONFIG_BYTES}"
+    );
 }
 
 #[test]
