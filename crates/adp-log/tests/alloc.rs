@@ -1,5 +1,7 @@
 //! CDR decoding allocates nothing per message once its buffers are warm, and reading a
-//! pose log allocates a bounded amount whatever its length (a counting allocator).
+//! pose log allocates a bounded amount whatever its length (a counting allocator, which
+//! counts the test's own thread: tests running beside it and the harness are not
+//! counted).
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -13,16 +15,12 @@ use common::{build_mcap, channel, message};
 #[global_allocator]
 static GLOBAL: adp_testkit::alloc::Counting = adp_testkit::alloc::Counting;
 
-/// Tests run on parallel threads: each holds this while counting.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 fn allocations() -> usize {
     adp_testkit::alloc::allocations()
 }
 
 #[test]
 fn a_compiled_plan_decodes_without_allocating() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let def = MessageDefinition::parse(
         "std_msgs/msg/Float64MultiArray",
         &common::multiarray_definition("float64"),
@@ -114,7 +112,6 @@ fn count_reading(bytes: &[u8]) -> (usize, usize) {
 
 #[test]
 fn reading_poses_allocates_a_bounded_amount() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let small = pose_log(20_000);
     let large = pose_log(80_000);
     let (n_small, a_small) = count_reading(&small);
