@@ -868,24 +868,34 @@ proptest! {
     }
 }
 
-#[test]
-fn exponential_definitions_are_refused_quickly() {
-    // Each level holds the next twice: 2^40 fields once flattened.
+/// A definition whose level `i` holds level `i + 1` twice: `2^levels` fields once
+/// flattened.
+fn doubling_definition(levels: usize) -> MessageDefinition {
     let mut text = String::from("t/L0 a\nt/L0 b\n");
-    for i in 0..40 {
+    for i in 0..levels {
         text += &format!(
             "================================================================================\nMSG: t/L{i}\nt/L{} a\nt/L{} b\n",
             i + 1,
             i + 1
         );
     }
-    text += "================================================================================\nMSG: t/L40\nfloat64 x\n";
-    let def = MessageDefinition::parse("t/msg/Root", &text).unwrap();
-    let start = std::time::Instant::now();
-    let e = CdrPlan::compile(&def, &paths(&["a"])).unwrap_err();
-    assert!(start.elapsed().as_secs() < 5);
-    assert!(
-        e.to_string().contains("fields") || e.to_string().contains("deeper"),
-        "{e}"
+    text += &format!(
+        "================================================================================\nMSG: t/L{levels}\nfloat64 x\n"
     );
+    MessageDefinition::parse("t/msg/Root", &text).unwrap()
+}
+
+/// Exponential definitions are refused by a bound on work, not found slow: 20 levels
+/// (2^20 fields, nested 21 deep) by the field budget, 40 levels (2^40) by the depth
+/// limit, which a depth-first walk reaches after 40 fields. Without the budget the first
+/// compiles (a million fields) and is not refused.
+#[test]
+fn exponential_definitions_are_refused_by_field_count_and_depth() {
+    for (levels, why) in [(20, "fields"), (40, "deeper")] {
+        // (A plan's Debug form is the whole flattened type: not shown.)
+        let Err(e) = CdrPlan::compile(&doubling_definition(levels), &paths(&["a"])) else {
+            panic!("{levels} doubling levels compiled");
+        };
+        assert!(e.to_string().contains(why), "{levels} levels: {e}");
+    }
 }
