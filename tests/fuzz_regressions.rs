@@ -27,13 +27,16 @@ fn files(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-fn run_corpus(target: &str, harness: fn(&[u8])) -> usize {
-    let inputs = files(&root().join("fuzz/regressions").join(target));
+/// Runs `harness` on every kept input of `target`; a corpus that is missing or empty
+/// fails (a renamed folder would otherwise turn the test into one that checks nothing).
+fn run_corpus(target: &str, harness: fn(&[u8])) {
+    let dir = root().join("fuzz/regressions").join(target);
+    let inputs = files(&dir);
+    assert!(!inputs.is_empty(), "no kept inputs in {}", dir.display());
     for path in &inputs {
         let data = std::fs::read(path).unwrap();
         harness(&data);
     }
-    inputs.len()
 }
 
 #[test]
