@@ -1,19 +1,20 @@
 """Every entry point of the wheel against generated hostile values.
 
-For each function and method, a seeded generator draws arguments from a pool of
-hostile values (``None``, strings, bytes, huge and negative integers, NaN and ±Inf,
-self-containing and very deep lists, dicts, arrays of odd dtypes and shapes, objects
-of no numeric kind) mixed with valid ones, and calls it. The property: the call
-returns, or raises an ``adp.AdpError`` (the documented exceptions), within a time
-limit; a gate whose call raised is left exactly as it was (its pickled state is
-unchanged).
+For each function and method, a seeded generator starts from a valid call and replaces
+one argument (three calls in four) by a value from a pool of hostile values (``None``,
+strings, bytes, huge and negative integers, NaN and ±Inf, self-containing and very deep
+lists, dicts, arrays of odd dtypes and shapes, objects of no numeric kind), keeping the
+others valid, so that each hostile value meets the entry point's own checks rather than
+a neighbour's. The properties: a valid call succeeds; a hostile call returns, or raises
+an ``adp.AdpError`` (the documented exceptions) with a short message; each entry point
+both accepts and refuses a share of the calls; a gate whose call raised is left exactly
+as it was (the same state as a twin that never saw the call).
 """
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,10 @@ import adp
 
 SEED = 20261215
 CALLS = 150  # per entry point
+# The share of calls left valid; the others have one argument replaced.
+VALID_SHARE = 1 / 4
+# Each entry point must accept, and refuse, at least this share of its calls.
+MIN_SHARE = 1 / 10
 
 
 def hostile_pool() -> list[Any]:
@@ -99,37 +104,113 @@ def hostile_pool() -> list[Any]:
 
 POOL = hostile_pool()
 
+# A call: positional arguments and keywords.
+Call = tuple[tuple[Any, ...], dict[str, Any]]
 
-def draw(rng: np.random.Generator, valid: list[Any]) -> Any:
-    """A hostile value, or (one time in three) one of `valid`."""
-    if valid and rng.random() < 1 / 3:
-        return valid[int(rng.integers(len(valid)))]
-    return POOL[int(rng.integers(len(POOL)))]
+
+@dataclass
+class Tally:
+    """The calls made to one entry point, and what they gave. Its hostile values come
+    from the pool in an order of its own, each once before any comes again."""
+
+    name: str
+    order: list[int]
+    calls: int = 0
+    hostile: int = 0
+    accepted: int = 0
+    refused: int = 0
+
+    @staticmethod
+    def new(name: str, rng: np.random.Generator) -> Tally:
+        return Tally(name, [int(i) for i in rng.permutation(len(POOL))])
+
+    def next_hostile(self) -> Any:
+        value = POOL[self.order[self.hostile % len(POOL)]]
+        self.hostile += 1
+        return value
+
+    def check(self) -> None:
+        """The entry point met every hostile value, and both accepted and refused a share
+        of its calls (one that refused everything, or nothing, fails)."""
+        assert self.hostile >= len(POOL), self
+        assert self.accepted >= self.calls * MIN_SHARE, self
+        assert self.refused >= self.calls * MIN_SHARE, self
+
+
+def fuzz(
+    rng: np.random.Generator, f: Callable[..., Any], valid: list[Call], tally: Tally
+) -> tuple[Call, BaseException | None]:
+    """One call of `f`: one of `valid` (every fourth call), or one of `valid` with one
+    argument, positional or keyword, replaced by the next hostile value. A valid call
+    must succeed. Returns the call made and its error."""
+    call = valid[int(rng.integers(len(valid)))]
+    tally.calls += 1
+    if tally.calls % round(1 / VALID_SHARE) == 1:
+        error = call_safely(f, *call[0], **call[1])
+        assert error is None, f"{f.__qualname__}: a valid call {shown(call)} raised {error!r}"
+        tally.accepted += 1
+        return call, None
+    args, kwargs = list(call[0]), dict(call[1])
+    slots: list[int | str] = [*range(len(args)), *kwargs]
+    slot = slots[int(rng.integers(len(slots)))]
+    if isinstance(slot, int):
+        args[slot] = tally.next_hostile()
+    else:
+        kwargs[slot] = tally.next_hostile()
+    call = (tuple(args), kwargs)
+    error = call_safely(f, *args, **kwargs)
+    if error is None:
+        tally.accepted += 1
+    else:
+        tally.refused += 1
+    return call, error
+
+
+def fuzz_all(
+    rng: np.random.Generator, entry_points: list[tuple[Callable[..., Any], list[Call]]]
+) -> None:
+    """`CALLS` calls of each entry point, interleaved; then each one's tally checked."""
+    tallies = [Tally.new(f.__qualname__, rng) for f, _ in entry_points]
+    for _ in range(CALLS):
+        for (f, valid), tally in zip(entry_points, tallies):
+            fuzz(rng, f, valid, tally)
+    for tally in tallies:
+        tally.check()
 
 
 def call_safely(f: Callable[..., Any], *args: Any, **kwargs: Any) -> BaseException | None:
     """Calls `f`; returns the AdpError it raised (None when it returned). Anything else
-    fails the test, naming the arguments."""
-    start = time.monotonic()
+    fails the test, naming the arguments. (A call that hangs is left to the test
+    harness's timeout: no verdict here depends on the clock.)"""
     error: BaseException | None = None
     try:
         f(*args, **kwargs)
     except adp.AdpError as e:
         error = e
     except BaseException as e:
-        shown = ", ".join([short(a) for a in args] + [f"{k}={short(v)}" for k, v in kwargs.items()])
         raise AssertionError(
-            f"{f.__qualname__}({shown}) raised {type(e).__name__}, not an adp.AdpError: {e!s:.300}"
+            f"{f.__qualname__}{shown((args, kwargs))} raised {type(e).__name__}, "
+            f"not an adp.AdpError: {e!s:.300}"
         ) from e
-    assert time.monotonic() - start < 10, f"{f.__qualname__} took too long"
     message = str(error) if error is not None else ""
     assert len(message) < 2000, f"{f.__qualname__}: a {len(message)}-character message"
     return error
 
 
+def shown(call: Call) -> str:
+    args, kwargs = call
+    return (
+        "("
+        + ", ".join([short(a) for a in args] + [f"{k}={short(v)}" for k, v in kwargs.items()])
+        + ")"
+    )
+
+
 def short(v: Any) -> str:
-    text = repr(v) if not isinstance(v, (list, dict)) or len(repr(v)[:200]) < 200 else "[…]"
-    return text[:80]
+    # Lists and dicts may hold themselves, or nest thousands deep: their length only.
+    if isinstance(v, (list, dict)):
+        return f"<{type(v).__name__} of {len(v)}>"
+    return repr(v)[:80]
 
 
 def gate_state(gate: adp.Gate) -> bytes:
@@ -147,81 +228,142 @@ def warm_gate(preset: str) -> adp.Gate:
 def test_gate_methods_refuse_or_fail_safe_and_a_refusal_changes_nothing(preset: str) -> None:
     rng = np.random.default_rng(SEED)
     gate = warm_gate(preset)
-    methods: list[tuple[str, Callable[[], tuple[tuple[Any, ...], dict[str, Any]]]]] = [
-        ("step", lambda: ((draw(rng, [np.zeros((8, 7))]),), {})),
+    # The twin gets only the calls the gate accepted: a refused call must leave the gate
+    # as if it had never been made.
+    twin = warm_gate(preset)
+    chunk = np.linspace(-0.02, 0.02, 56).reshape(8, 7)
+    methods: list[tuple[str, list[Call]]] = [
+        ("step", [((np.zeros((8, 7)),), {}), ((chunk,), {})]),
         (
-            "step",
-            lambda: (
-                (np.zeros((8, 7)),),
-                {
-                    "start_position": draw(rng, [[0.0, 0.0, 0.0]]),
-                    "start_orientation": draw(rng, [None, [0.0, 0.0, 0.0, 1.0]]),
-                },
-            ),
+            "step from a pose",
+            [
+                ((chunk,), {"start_position": [0.0, 0.0, 0.0], "start_orientation": None}),
+                (
+                    (chunk,),
+                    {"start_position": [0.1, 0.0, 0.2], "start_orientation": [0.0, 0.0, 0.0, 1.0]},
+                ),
+            ],
         ),
-        ("observe", lambda: ((draw(rng, [[0.0, 0.1, 0.2]]), draw(rng, [None])), {})),
-        ("decide", lambda: ((draw(rng, [0.2, None]),), {})),
-        ("set_history_limit", lambda: ((draw(rng, [3]),), {})),
-        ("__setstate__", lambda: ((draw(rng, [gate_state(warm_gate(preset))]),), {})),
+        ("observe", [(([0.0, 0.1, 0.2], None), {}), (([0.1, 0.1, 0.2], [0.0, 0.0, 0.0, 1.0]), {})]),
+        ("decide", [((0.2,), {}), ((None,), {})]),
+        ("set_history_limit", [((3,), {}), ((8,), {})]),
+        ("__setstate__", [((gate_state(warm_gate(preset)),), {})]),
     ]
-    for _ in range(CALLS):
-        name, make = methods[int(rng.integers(len(methods)))]
-        args, kwargs = make()
+    tallies = {label: Tally.new(label, rng) for label, _ in methods}
+    for _ in range(CALLS * len(methods)):
+        label, valid = methods[int(rng.integers(len(methods)))]
+        name = label.split()[0]
+        if name in ("step", "decide") and gate.open_poses:
+            # A commanded window is refused while an observed one is open (a valid call
+            # needs it closed).
+            assert gate.close_window() == twin.close_window()
         before = gate_state(gate)
-        error = call_safely(getattr(gate, name), *args, **kwargs)
-        if error is not None:
+        call, error = fuzz(rng, getattr(gate, name), valid, tallies[label])
+        if error is None:
+            getattr(twin, name)(*call[0], **call[1])
+        else:
             assert gate_state(gate) == before, f"{name} raised {error!r} and changed the gate"
         if rng.random() < 0.3:
-            gate.close_window()
-        # Whatever happened, the gate still works and decides (fail-safe included).
-        d = gate.decide(0.1)
-        assert d.state in ("full", "pruned")
+            assert gate.close_window() == twin.close_window()
+        assert gate_state(gate) == gate_state(twin), f"{name}{shown(call)}"
+        # Whatever happened, the gate still decides, as its twin does.
+        assert gate.decide(0.1) == twin.decide(0.1)
+    for tally in tallies.values():
+        tally.check()
 
 
 def test_gate_constructors() -> None:
     rng = np.random.default_rng(SEED + 1)
-    keys = adp.Gate.keys()
-    for _ in range(CALLS):
-        kwargs = {keys[int(rng.integers(len(keys)))]: draw(rng, [])}
-        if rng.random() < 0.5:
-            kwargs["history_limit"] = draw(rng, [10])
-        call_safely(adp.Gate, draw(rng, ["official", "paper"]), **kwargs)
-        call_safely(adp.Gate.from_config, draw(rng, [{"preset": "paper"}, {"tau": 4}]))
-        call_safely(
-            adp.Decision,
-            draw(rng, [2]),
-            draw(rng, ["full"]),
-            draw(rng, ["above"]),
-            draw(rng, [0.1, None]),
-            draw(rng, [None, {"max": 0.2}]),
-            draw(rng, [None, "pruned"]),
-            draw(rng, [0, 3]),
-        )
+    # A valid value (not the presets' own) for every key of the config (SPEC §2–4).
+    overrides: dict[str, Any] = {
+        "alpha": 0.3,
+        "cold_start": 1,
+        "distance": "net",
+        "frame": "world",
+        "history": "paper",
+        "hypot_angle": "sum",
+        "hypot_position": "sum",
+        "initial_state": "pruned",
+        "lever_arm": 0.2,
+        "middle": "hold",
+        "min_step": 0.001,
+        "p": 0.3,
+        "periodic_off": 2,
+        "periodic_on": 2,
+        "reset": False,
+        "reset_limit": 2,
+        "rotation": "axis-angle",
+        "rotation_scale": 0.5,
+        "rule": "mean",
+        "seed": 7,
+        "source": "commanded",
+        "tau": 4,
+        "ties": "paper",
+        "translation_scale": 0.05,
+    }
+    assert sorted(overrides) == adp.Gate.keys()
+    gate_calls: list[Call] = [
+        ((preset,), {key: value, "history_limit": limit})
+        for preset in ("official", "paper")
+        for key, value in overrides.items()
+        for limit in (None, 10)
+    ]
+    fuzz_all(
+        rng,
+        [
+            (adp.Gate, gate_calls),
+            (adp.Gate.from_config, [(({"preset": "paper"},), {}), (({"tau": 4},), {})]),
+            (
+                adp.Decision,
+                [
+                    ((2, "full", "above", 0.1, None, "pruned", 0), {}),
+                    ((5, "pruned", "above", 0.3, {"max": 0.2}, "pruned", 3), {}),
+                    ((3, "full", "cold_start", None, None, None, 0), {}),
+                ],
+            ),
+        ],
+    )
 
 
 def test_selector_entry_points() -> None:
     rng = np.random.default_rng(SEED + 2)
     scores = np.linspace(0.0, 1.0, 16, dtype=np.float32)
-    for _ in range(CALLS):
-        call_safely(
-            adp.select,
-            draw(rng, [scores]),
-            draw(rng, [0.5]),
-            views=draw(rng, [None, 2, [8, 8]]),
-            split=draw(rng, [None, "0.4:0.6"]),
-            rounding=draw(rng, ["official", "paper"]),
-            order=draw(rng, ["position", "score"]),
-        )
-        call_safely(
-            adp.select_batch,
-            draw(rng, [scores.reshape(2, 8)]),
-            draw(rng, [0.5]),
-            batch_mean=draw(rng, [False, True]),
-        )
-        call_safely(adp.keep_count, draw(rng, [0.5]), draw(rng, [16]), draw(rng, ["paper"]))
-        call_safely(
-            adp.view_quotas, draw(rng, [8]), draw(rng, [[8, 8]]), draw(rng, [None, [0.4, 0.6]])
-        )
+    fuzz_all(
+        rng,
+        [
+            (
+                adp.select,
+                [
+                    (
+                        (scores, 0.5),
+                        {"views": None, "split": None, "rounding": "official", "order": "position"},
+                    ),
+                    (
+                        (scores, 0.25),
+                        {
+                            "views": [8, 8],
+                            "split": "0.4:0.6",
+                            "rounding": "paper",
+                            "order": "position",
+                        },
+                    ),
+                    (
+                        (scores, 0.5),
+                        {"views": 2, "split": [0.4, 0.6], "rounding": "official", "order": "score"},
+                    ),
+                ],
+            ),
+            (
+                adp.select_batch,
+                [
+                    ((scores.reshape(2, 8), 0.5), {"batch_mean": False}),
+                    ((scores.reshape(4, 4), 0.5), {"batch_mean": True}),
+                ],
+            ),
+            (adp.keep_count, [((0.5, 16, "paper"), {}), ((0.3, 512, "official"), {})]),
+            (adp.view_quotas, [((8, [8, 8], None), {}), ((9, [8, 8], [0.4, 0.6]), {})]),
+        ],
+    )
 
 
 def test_scoring_entry_points() -> None:
@@ -229,71 +371,85 @@ def test_scoring_entry_points() -> None:
     text = np.ones((3, 16), np.float32)
     vision = np.ones((5, 16), np.float32)
     w = np.eye(16, dtype=np.float32)
+    w_kv = np.eye(16, dtype=np.float32)[:8]
     query = adp.Query.build(text, w, w, heads=4)
-    for _ in range(CALLS):
-        call_safely(adp.score, draw(rng, [text]), draw(rng, [vision]), draw(rng, [4]))
-        call_safely(
-            adp.score_hidden,
-            draw(rng, [text]),
-            draw(rng, [vision]),
-            draw(rng, [w]),
-            draw(rng, [w]),
-            draw(rng, [4]),
-            kv_heads=draw(rng, [None, 2]),
-            eps=draw(rng, [1e-6]),
-        )
-        call_safely(
-            adp.Query.build,
-            draw(rng, [text]),
-            draw(rng, [w]),
-            draw(rng, [w]),
-            draw(rng, [4]),
-            norm_weight=draw(rng, [None, np.ones(16, np.float32)]),
-        )
-        call_safely(query.score, draw(rng, [vision]))
+    fuzz_all(
+        rng,
+        [
+            (adp.score, [((text, vision, 4), {}), ((text, vision[:, :8], 4), {"kv_heads": 2})]),
+            (
+                adp.score_hidden,
+                [
+                    ((text, vision, w, w, 4), {"kv_heads": None, "eps": 1e-6}),
+                    ((text, vision, w, w_kv, 4), {"kv_heads": 2, "eps": 1e-5}),
+                ],
+            ),
+            (
+                adp.Query.build,
+                [
+                    ((text, w, w, 4), {"norm_weight": None}),
+                    ((text, w, w_kv, 4), {"kv_heads": 2, "norm_weight": np.ones(16, np.float32)}),
+                ],
+            ),
+            (query.score, [((vision,), {}), ((vision[:2],), {})]),
+        ],
+    )
 
 
 def test_cost_model_entry_points() -> None:
     rng = np.random.default_rng(SEED + 4)
     model = adp.flops_model()
-    for _ in range(CALLS):
-        broken = dict(model)
-        key = list(model)[int(rng.integers(len(model)))]
-        broken[key] = draw(rng, [model[key]])
-        call_safely(
-            adp.flops,
-            draw(rng, [0.5]),
-            draw(rng, [0.4]),
-            model=draw(rng, [None, broken, "openvla-oft-7b"]),
-            rounding=draw(rng, ["official"]),
-            scoring=draw(rng, ["naive", "cached"]),
-        )
-        call_safely(adp.flops_model, draw(rng, ["openvla-oft-7b"]))
+    flops_calls: list[Call] = [
+        ((0.5, 0.4), {"model": None, "rounding": "official", "scoring": "naive"}),
+        ((0.3, 0.44), {"model": "openvla-oft-7b", "rounding": "paper", "scoring": "cached"}),
+        ((0.7, 0.0), {"model": dict(model), "rounding": "official", "scoring": "cached"}),
+    ]
+
+    def with_model_key(key: str) -> Callable[[Any], Any]:
+        def flops_with_model_key(value: Any) -> Any:
+            # The model description itself, with this key's value replaced.
+            return adp.flops(0.5, 0.4, model={**model, key: value})
+
+        flops_with_model_key.__qualname__ = f"flops(model={{{key!r}: …}})"
+        return flops_with_model_key
+
+    fuzz_all(
+        rng,
+        [
+            (adp.flops, flops_calls),
+            (adp.flops_model, [(("openvla-oft-7b",), {})]),
+            *[(with_model_key(key), [((model[key],), {})]) for key in model if key != "name"],
+        ],
+    )
 
 
-def test_logger_entry_points(tmp_path: Path) -> None:
+def test_logger_entry_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Hostile paths ("official", "x" * 10 000) are relative: they land in tmp_path.
+    monkeypatch.chdir(tmp_path)
     rng = np.random.default_rng(SEED + 5)
-    for i in range(CALLS // 5):
-        call_safely(
-            adp.EpisodeLogger,
-            draw(rng, [tmp_path / f"try-{i}.mcap"]),
-            gate=draw(rng, [None]),
-            metadata=draw(rng, [None, {"task": "x"}]),
-            compression=draw(rng, ["lz4", "none"]),
-        )
+
+    def open_and_close(path: Any, **kwargs: Any) -> None:
+        adp.EpisodeLogger(path, **kwargs).close()
+
+    logger_calls: list[Call] = [
+        ((tmp_path / "a.mcap",), {"gate": None, "metadata": None, "compression": "lz4"}),
+        (
+            (tmp_path / "b.mcap",),
+            {"gate": adp.Gate(), "metadata": {"task": "x"}, "compression": "none"},
+        ),
+    ]
+    tally = Tally.new("EpisodeLogger", rng)
+    for _ in range(CALLS):
+        fuzz(rng, open_and_close, logger_calls, tally)
+    tally.check()
     with adp.EpisodeLogger(tmp_path / "ep.mcap") as log:
-        for _ in range(CALLS):
-            call_safely(log.chunk, draw(rng, [np.zeros((8, 7))]), time_ns=draw(rng, [None, 5]))
-            call_safely(
-                log.pose, draw(rng, [[0.0, 0.0, 0.0]]), draw(rng, [None]), step=draw(rng, [None])
-            )
-            call_safely(log.decision, draw(rng, [adp.Decision(2, "full", "above")]))
-            call_safely(log.metadata, draw(rng, [{"k": "v"}]))
+        fuzz_all(
+            rng,
+            [
+                (log.chunk, [((np.zeros((8, 7)),), {"time_ns": None})]),
+                (log.pose, [(([0.0, 0.0, 0.0], None), {"step": None})]),
+                (log.decision, [((adp.Decision(2, "full", "above"),), {})]),
+                (log.metadata, [(({"k": "v"},), {})]),
+            ],
+        )
     assert log.closed
-
-
-def test_the_pool_is_hostile_enough() -> None:
-    # The generator draws from every kind the property is about.
-    kinds = {type(v).__name__ for v in POOL}
-    assert {"NoneType", "str", "bytes", "int", "float", "list", "dict", "ndarray"} <= kinds
-    assert any(isinstance(v, float) and math.isnan(v) for v in POOL)

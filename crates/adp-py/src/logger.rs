@@ -153,7 +153,10 @@ fn compression(s: &str) -> PyResult<ChunkCompression> {
         "none" => Ok(ChunkCompression::None),
         other => Err(errors::value(
             "compression",
-            format!("expected 'lz4', 'zstd' or 'none', got {other:?}"),
+            format!(
+                "expected 'lz4', 'zstd' or 'none', got {}",
+                adp_core::error::brief(&format!("{other:?}"))
+            ),
         )),
     }
 }

@@ -37,6 +37,9 @@ fn order(s: &str) -> PyResult<Order> {
     }
 }
 
+/// The most view weights a split may hold.
+const MAX_WEIGHTS: usize = 1 << 16;
+
 /// View weights: `None`, `"0.4:0.6"`, or a sequence of numbers.
 fn split(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
@@ -51,6 +54,17 @@ fn split(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
             weights.push(args::float(&item?, "split")?);
         }
         return Ok(Some(weights));
+    }
+    // An array's length is read before its values: `(10**12, 0)` holds nothing but
+    // would reserve 10¹² weights.
+    if let Ok(n) = obj.len() {
+        if n > MAX_WEIGHTS {
+            return Err(errors::shape(
+                "split",
+                format!("one weight per view, at most {MAX_WEIGHTS}"),
+                format!("{n} values"),
+            ));
+        }
     }
     obj.extract::<Vec<f64>>().map(Some).map_err(|_| {
         errors::input_type(
