@@ -3,12 +3,12 @@ cargo-built binary: the same stdout, stderr and exit code."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
 import sys
 import sysconfig
-import time
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +50,11 @@ def wheel_cli(repo: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
         text=True,
         check=True,
     ).stdout.strip()
-    Path(site, "outer.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    # (This one's site-packages, and the folders its own .pth files add: an environment
+    # layered over another one keeps its packages there.)
+    outer = [sysconfig.get_path("purelib")]
+    outer += [p for p in sys.path if p.endswith("site-packages") and p not in outer]
+    Path(site, "outer.pth").write_text("".join(p + "\n" for p in outer))
     where = subprocess.run(
         [str(python), "-c", "import adp; print(adp.__file__)"],
         capture_output=True,
@@ -106,41 +110,66 @@ def test_version(wheel_cli: Path, repo: Path) -> None:
     assert out.stdout == f"adp-cli {adp.__version__}\n"
 
 
-def test_output_through_a_pipe_that_closes(wheel_cli: Path, repo: Path) -> None:
-    # `adp-cli replay … | head -1`: the reader goes away; no error, no traceback.
-    proc = subprocess.run(
-        f"'{wheel_cli}' replay examples/pick_place.mcap --json | head -1",
-        shell=True,
-        capture_output=True,
-        text=True,
-        cwd=repo,
-        check=False,
-    )
-    assert proc.returncode == 0
-    assert proc.stdout.count("\n") == 1
-    assert "Traceback" not in proc.stderr
-    assert "Error" not in proc.stderr
+# Windows of the long log below: its `--json` output (one line a window, about 250 bytes)
+# is many times what a pipe holds (64 KiB by default, at most 1 MiB).
+LONG_WINDOWS = 40_000
 
 
-def test_ctrl_c_stops_a_replay(wheel_cli: Path, repo: Path, tmp_path: Path) -> None:
-    # A log long enough to take a while; SIGINT ends the process at once, as it ends the
-    # cargo binary (default action: exit by the signal).
-    big = tmp_path / "many"
-    big.mkdir()
-    src = repo / "examples" / "pick_place.mcap"
-    files = []
-    for i in range(400):
-        f = big / f"ep{i}.mcap"
-        f.write_bytes(src.read_bytes())
-        files.append(str(f))
-    proc = subprocess.Popen(
-        [str(wheel_cli), "replay", "-j", "1", *(files * 10)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A poses-only log of `LONG_WINDOWS` windows at `--omega 1`."""
+    path = tmp_path_factory.mktemp("long") / "long.mcap"
+    with adp.EpisodeLogger(path) as log:
+        for i in range(LONG_WINDOWS + 1):
+            log.pose([1e-3 * (i % 7), 0.0, 0.0])
+    return path
+
+
+def long_replay(wheel_cli: Path, log: Path, repo: Path) -> subprocess.Popen[bytes]:
+    """`adp-cli replay LOG --json --omega 1` with stdout and stderr to pipes."""
+    return subprocess.Popen(
+        [str(wheel_cli), "replay", str(log), "--json", "--omega", "1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         cwd=repo,
     )
-    time.sleep(0.5)
-    if proc.poll() is not None:
-        pytest.skip("the replay ended before the signal could be sent")
-    os.kill(proc.pid, signal.SIGINT)
-    assert proc.wait(timeout=10) == -signal.SIGINT
+
+
+def test_output_through_a_pipe_that_closes(wheel_cli: Path, long_log: Path, repo: Path) -> None:
+    # `adp-cli replay … | head -1`: the reader goes away after a line while adp-cli still
+    # has most of its output to write (far more than the pipe holds); adp-cli's own exit
+    # status is 0, and nothing is said on stderr.
+    with long_replay(wheel_cli, long_log, repo) as proc:
+        assert proc.stdout is not None
+        assert proc.stderr is not None
+        line = proc.stdout.readline()
+        proc.stdout.close()
+        stderr = proc.stderr.read().decode()
+        code = proc.wait()
+    assert line.startswith(b"{"), line
+    assert (code, stderr) == (0, "")
+
+
+def test_ctrl_c_stops_a_replay(wheel_cli: Path, long_log: Path, repo: Path) -> None:
+    # SIGINT ends the process at once, as it ends the cargo binary (default action: exit by
+    # the signal), and not once the replay is done. Measured in output, not seconds: the
+    # replay writes its decisions as it goes; its first block on stdout says the Rust code
+    # runs; then the test stops reading and sends SIGINT. Unread, the process can write no
+    # more than the pipe holds, so a process the signal ends leaves at most that behind
+    # the first block, and one that runs on to the end writes a line for every window.
+    with long_replay(wheel_cli, long_log, repo) as proc:
+        assert proc.stdout is not None
+        fd = proc.stdout.fileno()
+        capacity = fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ)
+        first = os.read(fd, 1 << 20)
+        assert first, "the replay wrote nothing"
+        os.kill(proc.pid, signal.SIGINT)
+        rest = proc.stdout.read()
+        code = proc.wait()
+    lines = (first + rest).count(b"\n")
+    assert code == -signal.SIGINT
+    assert len(rest) <= capacity, (
+        f"{len(rest)} bytes after the signal ({lines} of {LONG_WINDOWS} windows' lines); "
+        f"the pipe holds {capacity}"
+    )
+    assert lines < LONG_WINDOWS // 4

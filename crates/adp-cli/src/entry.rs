@@ -14,10 +14,15 @@ use clap::error::ErrorKind;
 use crate::cli::{Cli, Command};
 use crate::commands;
 
+/// Whether `e` is a write to a reader that went away: an I/O error, or a JSON writer's
+/// (serde_json keeps the I/O error inside its own, out of the error chain).
 fn broken_pipe(e: &anyhow::Error) -> bool {
+    use std::io::ErrorKind::BrokenPipe;
     e.chain().any(|c| {
         c.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            .is_some_and(|io| io.kind() == BrokenPipe)
+            || c.downcast_ref::<serde_json::Error>()
+                .is_some_and(|j| j.io_error_kind() == Some(BrokenPipe))
     })
 }
 
