@@ -205,15 +205,28 @@ def test_step_shapes_are_errors() -> None:
 
 
 def test_step_from_a_known_start_pose() -> None:
-    # net distance depends on the start pose only through its rotation: a body-frame
-    # chunk rotated by 90° about z moves along y instead of x.
-    gate = adp.Gate("paper", distance="net", cold_start=0)
-    d = gate.step(
+    # World frame (T ← M·T, SPEC §2): a rotation pivots about the world origin, so where
+    # the window starts changes its motion. Eight rotations by ψ about z, no translation:
+    # from the origin (the tracked pose of a new gate) nothing moves; from (1, 2, 3) the
+    # end effector ends at Rz(8ψ)·p_0, a chord of 2·r·sin(4ψ) with r = |(1, 2)| = √5.
+    psi = 0.1
+    turn = [[0.0, 0.0, 0.0, 0.0, 0.0, psi, 1.0]] * 8
+    chord = 2 * math.sqrt(5) * math.sin(4 * psi)
+    gate = adp.Gate("paper", frame="world", distance="net", cold_start=0)
+    assert gate.step(turn).delta == 0.0
+    d = gate.step(turn, start_position=[1.0, 2.0, 3.0], start_orientation=[0.0, 0.0, 0.0, 1.0])
+    assert d.delta == pytest.approx(chord, rel=1e-12)
+    # The next window starts where this one ended: still √5 from the z axis.
+    assert gate.step(turn).delta == pytest.approx(chord, rel=1e-12)
+    # Body frame: a start orientation turns a chunk's direction, never its length
+    # (arc = Σ‖v_u‖ whatever the rotations): 8 × 0.01 either way.
+    body = adp.Gate("paper", distance="net", cold_start=0)
+    turned = body.step(
         CHUNK,
         start_position=[1.0, 2.0, 3.0],
         start_orientation=[0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)],
     )
-    assert d.delta == pytest.approx(0.08)
+    assert turned.delta == pytest.approx(0.08, rel=1e-12)
     with pytest.raises(adp.InvalidValueError, match="start_orientation: needs start_position"):
         gate.step(CHUNK, start_orientation=[0.0, 0.0, 0.0, 1.0])
 
