@@ -1,9 +1,10 @@
 """Reliability (docs/reliability.md): a long soak of garbage windows through the gate
-with memory checked flat, many threads scoring at once, and a logging process killed
-with SIGKILL mid-episode that loses nothing it flushed."""
+with the heap's live bytes checked flat, many threads scoring at once, and a logging
+process killed with SIGKILL mid-episode that loses nothing it flushed."""
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
@@ -14,15 +15,41 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import adp
 
 
-def rss_kib() -> int:
-    """Resident memory of this process, KiB (Linux)."""
-    with open("/proc/self/statm") as f:
-        pages = int(f.read().split()[1])
-    return pages * os.sysconf("SC_PAGE_SIZE") // 1024
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena",
+            "ordblks",
+            "smblks",
+            "hblks",
+            "hblkhd",
+            "usmblks",
+            "fsmblks",
+            "uordblks",
+            "fordblks",
+            "keepcost",
+        )
+    ]
+
+
+def live_heap_bytes() -> int:
+    """Bytes the C heap has handed out and not been given back (glibc's `mallinfo2`:
+    in-use bytes of every arena plus mmapped blocks), exact to the allocation, unlike
+    resident memory, which moves by pages and only when the allocator asks the kernel.
+    The Rust code of the wheel allocates through it."""
+    try:
+        mallinfo2 = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        pytest.skip("needs glibc 2.33 or later (mallinfo2)")
+    mallinfo2.restype = _MallInfo2
+    info = mallinfo2()
+    return int(info.uordblks + info.hblkhd)
 
 
 def garbage_chunks(rng: np.random.Generator, n: int) -> list[np.ndarray]:
@@ -66,13 +93,29 @@ def test_soak_of_garbage_windows_keeps_memory_flat() -> None:
                             assert np.isfinite(d.delta)
                             assert d.delta >= 0.0
 
-        run(10)  # warm: the history fills to its limit, buffers reach their size
-        before = rss_kib()
-        run(20)  # 40 000 more windows in each mode
-        grown = rss_kib() - before
-        assert grown < 2048, f"{preset}: resident memory grew by {grown} KiB"
-        assert isinstance(commanded.__getstate__(), bytes)
-        assert isinstance(observed.__getstate__(), bytes)
+        def growth(rounds: int) -> int:
+            before = live_heap_bytes()
+            run(rounds)
+            return live_heap_bytes() - before
+
+        # Warm: the history fills to its limit (10 000), buffers reach their size.
+        run(5)
+        # Then 20 000 and 40 000 more windows (half in each mode): a leak of L bytes a
+        # window grows the heap by L·20 000 more over the second run than over the first.
+        short, long = growth(5), growth(10)
+        extra = 5 * len(chunks) * 2
+        assert long - short < extra, (
+            f"{preset}: the heap grew by {short} bytes over {extra} windows, {long} over "
+            f"{2 * extra}: {(long - short) / extra:.1f} bytes a window"
+        )
+        assert max(short, long) < 256 << 10, f"{preset}: grew {short} then {long} bytes"
+        # What was soaked is still a gate: restored from its state, it decides the next
+        # windows as the soaked one does.
+        for soaked in (commanded, observed):
+            twin = adp.Gate(preset)
+            twin.__setstate__(soaked.__getstate__())
+            for chunk in chunks[:50]:
+                assert twin.step(chunk) == soaked.step(chunk)
 
 
 def test_many_threads_scoring_at_once() -> None:
