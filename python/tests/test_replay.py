@@ -74,10 +74,6 @@ def test_bundled_episode_as_the_cli(repo: Path, adp_cli: Path, tmp_path: Path) -
     r = adp.replay(path)
     check_same(r, code, lines, row)
     assert r.outcome == "success"
-    assert r.report["audit"] == "agrees"
-    assert r.report["windows"] == 32
-    assert r.report["pruned"] == 14
-    assert r.report["gamma"] == pytest.approx(14 / 32)
     assert r.report["ending"] == "intact"
     assert r.report["damage"] is None
     # Paths, bytes, bytearrays, memoryviews and file objects read the same.
@@ -93,6 +89,113 @@ def test_bundled_episode_as_the_cli(repo: Path, adp_cli: Path, tmp_path: Path) -
     check_same(adp.replay(path, preset="paper", mode="commanded"), code, lines, row)
     code, lines, row = cli(adp_cli, tmp_path, path, "--no-audit", "--ratio", "0.5")
     check_same(adp.replay(path, no_audit=True, ratio=0.5), code, lines, row)
+
+
+def test_bundled_episode_change_detector(repo: Path) -> None:
+    # A change detector, not evidence: the counts today's gate gives on the bundled
+    # example, and the decisions the same gate logged into it when it was generated
+    # (the audit). They change when the gate or the example does; the decisions are
+    # checked against SPEC by `test_bundled_episode_by_hand_from_its_poses`.
+    r = adp.replay(repo / "examples" / "pick_place.mcap")
+    assert r.report["audit"] == "agrees"
+    assert r.report["windows"] == 32
+    assert r.report["pruned"] == 14
+    assert r.report["gamma"] == pytest.approx(14 / 32)
+
+
+def by_hand(path: Path) -> list[dict[str, Any]]:
+    """The `official` preset's decisions for a log, written out from SPEC §1–4 with the
+    `mcap` library and plain Python: windows cut at the chunk messages, net δ, the extrema
+    rule (τ = 3, reference ties and history), no cold start, a reset after 3 pruned."""
+    from mcap.reader import make_reader
+
+    chunks: list[int] = []
+    poses: list[tuple[int, list[float]]] = []
+    with path.open("rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if channel.topic == "/adp/actions":
+                chunks.append(message.log_time)
+            elif channel.topic == "/adp/ee_pose":
+                p = json.loads(message.data)["pose"]["position"]
+                poses.append((message.log_time, [p["x"], p["y"], p["z"]]))
+    omega = 8
+    # §1: window i runs from the last pose at or before chunk i to the last pose before
+    # chunk i + 1; the last window closes once it holds a pose after each action.
+    deltas = []
+    for i, start_time in enumerate(chunks):
+        first = max(k for k, (t, _) in enumerate(poses) if t <= start_time)
+        if i + 1 < len(chunks):
+            last = max(k for k, (t, _) in enumerate(poses) if t < chunks[i + 1])
+        elif len(poses) - 1 - first >= omega:
+            last = len(poses) - 1
+        else:
+            break
+        # §2, net: ‖p_last − p_first‖, as the reference's numpy computes it.
+        a, b = poses[first][1], poses[last][1]
+        dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        deltas.append(math.sqrt((dx * dx + dy * dy) + dz * dz))
+    # §3–4: each closed window decides the next one.
+    out = []
+    streak = 0
+    for i, delta in enumerate(deltas):
+        prev = deltas[max(0, i - 2) : i]
+        if i + 1 < 3:  # the reference needs max(3, τ) deltas
+            raw, reason, hi, lo = None, "insufficient_history", None, None
+        else:
+            hi, lo = max(prev), min(prev)
+            if delta >= hi:
+                raw, reason = "pruned", "above"
+            elif delta < lo:
+                raw, reason = "full", "below"
+            else:
+                raw, reason = "pruned", "middle_prune"
+        state = raw or "full"
+        if state == "pruned" and streak == 3:
+            state, reason = "full", "streak_reset"
+        streak = streak + 1 if state == "pruned" else 0
+        out.append(
+            {
+                "window": i + 2,
+                "state": state,
+                "reason": reason,
+                "delta": delta,
+                "max": hi,
+                "min": lo,
+                "streak": streak,
+            }
+        )
+    return out
+
+
+def test_bundled_episode_by_hand_from_its_poses(repo: Path) -> None:
+    # The gate's decisions on the bundled example against SPEC §1–4 written out in the
+    # test: every window, its δ, the rule's thresholds, the reason and the streak.
+    path = repo / "examples" / "pick_place.mcap"
+    want = by_hand(path)
+    got = adp.replay(path).decisions
+    assert len(got) == len(want) == 32
+    for d, w in zip(got, want):
+        assert (d.window, d.state, d.reason, d.streak) == (
+            w["window"],
+            w["state"],
+            w["reason"],
+            w["streak"],
+        ), w
+        assert d.delta == pytest.approx(w["delta"], rel=1e-12, abs=0.0)
+        for key in ("max", "min"):
+            v = getattr(d, key)
+            assert (v is None) == (w[key] is None), (key, d, w)
+            if v is not None:
+                assert v == pytest.approx(w[key], rel=1e-12, abs=0.0)
+    # The episode exercises every reason of the rule and the reset (so that a gate
+    # that always answered one way could not agree).
+    assert {w["reason"] for w in want} == {
+        "insufficient_history",
+        "above",
+        "below",
+        "middle_prune",
+        "streak_reset",
+    }
 
 
 @pytest.mark.parametrize("kind", ["json", "ros2"])
@@ -198,6 +301,13 @@ def test_config_dict_and_fields(repo: Path, tmp_path: Path, adp_cli: Path) -> No
         field={"pose": "pose.position"},
     )
     assert explicit.decisions == adp.replay(path).decisions
+    # The names are used: a topic or field that is not the log's is an error saying so.
+    with pytest.raises(adp.LogError, match="no pose decoded"):
+        adp.replay(path, pose_topic="/adp/nope")
+    with pytest.raises(adp.LogError, match=r"no pose decoded.*pose\.nope"):
+        adp.replay(path, field={"pose": "pose.nope"})
+    with pytest.raises(adp.LogError, match="action chunks on /adp/ee_pose"):
+        adp.replay(path, actions_topic="/adp/ee_pose")
 
 
 def test_streams_that_cannot_seek(repo: Path) -> None:
@@ -240,41 +350,44 @@ def test_to_arrow(repo: Path) -> None:
 
 
 def test_ctrl_c_interrupts_a_replay(repo: Path) -> None:
-    # A replay from a slow stream, interrupted by SIGINT: KeyboardInterrupt comes out of
-    # adp.replay at once, not after the log is read.
+    # A replay from a stream, interrupted by SIGINT: KeyboardInterrupt comes out of
+    # adp.replay at once, not after the log is read. Counted in reads, not seconds: the
+    # stream sends the signal from its 200th read of 64 bytes (of about 760 for the log),
+    # and the replay must read no more.
     script = """
-import io, signal, sys, threading, time, os
+import io, os, signal, sys
 import adp
 
 data = open(sys.argv[1], "rb").read()
+SIGNAL_AT = 200
 
-class Slow(io.RawIOBase):
+class Stream(io.RawIOBase):
+    reads = 0
     def __init__(self):
-        self.inner = io.BytesIO(data * 1000)
+        self.inner = io.BytesIO(data)
     def readable(self):
         return True
     def readinto(self, b):
-        time.sleep(0.01)
+        Stream.reads += 1
+        if Stream.reads == SIGNAL_AT:
+            os.kill(os.getpid(), signal.SIGINT)
         chunk = self.inner.read(min(len(b), 64))
         b[: len(chunk)] = chunk
         return len(chunk)
 
-threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
-start = time.monotonic()
+assert len(data) > 2 * 64 * SIGNAL_AT
 try:
-    adp.replay(Slow(), label="slow")
+    adp.replay(Stream(), label="stream")
 except KeyboardInterrupt:
-    print("interrupted after", round(time.monotonic() - start, 1))
+    print("interrupted after", Stream.reads, "reads")
     sys.exit(0)
+print("not interrupted:", Stream.reads, "reads")
 sys.exit(1)
 """
     out = subprocess.run(
         [sys.executable, "-c", script, str(repo / "examples" / "pick_place.mcap")],
         capture_output=True,
         text=True,
-        timeout=60,
         check=False,
     )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.startswith("interrupted after")
-    assert float(out.stdout.split()[-1]) < 5
+    assert (out.returncode, out.stdout) == (0, "interrupted after 200 reads\n"), out.stderr
