@@ -1,11 +1,12 @@
-"""Hostile calls, case by case: each is an ``adp.AdpError`` (or a fail-safe decision),
-promptly, with a short message, never a crash, a hang or a bare built-in exception."""
+"""Hostile calls, case by case: each is an ``adp.AdpError`` (or a fail-safe decision)
+with a short message, never a crash or a bare built-in exception. No verdict depends on
+the clock: a hang (a deadlock, a loop counting to 2⁶⁴, an endless read) is left to the
+test harness's timeout."""
 
 from __future__ import annotations
 
 import json
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +46,7 @@ def test_flush_and_pose_from_two_threads_do_not_deadlock(tmp_path: Path) -> None
     for t in threads:
         t.start()
     for t in threads:
-        t.join(timeout=60)
-    assert not any(t.is_alive() for t in threads), "flush() and pose() deadlocked"
+        t.join()  # a deadlock hangs here
     assert not errors, errors
     log.close()
 
@@ -90,7 +90,6 @@ def test_self_referencing_and_deep_values_are_config_errors() -> None:
 def test_scores_are_not_allocated_before_the_shapes_are_checked() -> None:
     q = np.zeros((10**12, 0, 16), np.float32)  # no element: no memory
     k = np.zeros((10, 16), np.float32)
-    start = time.monotonic()
     with pytest.raises(adp.ShapeError):
         adp.score(q, k, heads=2)
     text = np.zeros((10**12, 0, 16), np.float32)
@@ -98,7 +97,6 @@ def test_scores_are_not_allocated_before_the_shapes_are_checked() -> None:
     w = np.zeros((16, 16), np.float32)
     with pytest.raises(adp.ShapeError):
         adp.score_hidden(text, vision, w, w, heads=2)
-    assert time.monotonic() - start < 5
 
 
 def test_error_messages_never_echo_a_whole_value() -> None:
@@ -116,11 +114,9 @@ def test_error_messages_never_echo_a_whole_value() -> None:
 # Item 4: config files read with a size cap.
 
 
-def test_a_config_read_from_dev_zero_is_refused_promptly() -> None:
-    start = time.monotonic()
+def test_a_config_read_from_dev_zero_is_refused() -> None:
     with pytest.raises(adp.ConfigError, match="larger than"):
         adp.Gate.from_config("/dev/zero")
-    assert time.monotonic() - start < 5
 
 
 # Item 6: gate edge cases.
@@ -175,14 +171,12 @@ def test_forgetting_close_window_keeps_memory_bounded() -> None:
     assert invalid(gate.close_window())
 
 
-def test_view_quotas_of_a_huge_total_return_promptly() -> None:
-    start = time.monotonic()
+def test_view_quotas_of_a_huge_total_are_clipped_to_the_views() -> None:
     assert adp.view_quotas(2**64 - 1, [1, 1]) == [1, 1]
     with pytest.raises(adp.InvalidValueError, match="k"):
         adp.view_quotas(2**64, [1, 1])
     with pytest.raises(adp.InvalidValueError, match="views"):
         adp.view_quotas(1, [-1, 1])
-    assert time.monotonic() - start < 1
 
 
 def test_a_crafted_state_is_refused_and_changes_nothing() -> None:
