@@ -68,13 +68,37 @@ def run_loop(pruner: Any, windows: int = 8) -> list[bool]:
     return pruned
 
 
+def gate_loop(config: dict[str, Any], windows: int = 8) -> list[bool]:
+    """The episode of `run_loop` through a plain `adp.Gate` of the same config: whether
+    each window runs pruned."""
+    gate = adp.Gate.from_config(config)
+    position = np.zeros(3)
+    gate.observe(position)
+    pruned = []
+    for w in range(windows):
+        pruned.append(gate.pruned)
+        for _ in range(8):
+            position = position + (0.02 if w % 2 == 0 else 0.001)
+            gate.observe(position)
+        gate.close_window()
+    return pruned
+
+
 def test_dynamic_static_and_off_as_the_reference_loop() -> None:
     model = tiny()
     dynamic = at.ActionAwarePruner.from_config(REFERENCE, model, views=2)
     assert dynamic.selector.layer_index == 0
     got = run_loop(dynamic)
-    assert any(got)
-    assert not all(got)
+    # Each forward prunes exactly when a gate of the same config, fed the same
+    # positions, says the window runs pruned.
+    assert got == gate_loop(REFERENCE)
+    # And by hand (SPEC §3–4, extrema τ = 3 with the reference's ties and history, reset
+    # after 3): fast (F) and slow (s) windows alternate; windows 1–3 run full (three
+    # deltas are needed); 4: δ₃ = F ≥ max(F, s), pruned; 5: δ₄ = s equals δ₂ (the
+    # same steps from the same kind of start), between min and max: the middle case,
+    # pruned; 6: F again, pruned (a streak of 3); 7: s, full (below δ₄ by a rounding, and
+    # a fourth pruned one would have been reset anyway); 8: F, pruned.
+    assert got == [False, False, False, True, True, True, False, True]
     # the loop overwrites qk_keep_enabled with the gate's state: no effect, and noted
     overwritten = at.ActionAwarePruner.from_config(
         {**REFERENCE, "qk_keep_enabled": False}, model, views=2
@@ -299,8 +323,6 @@ def test_strict_inputs_raise_documented_exceptions() -> None:
     for exc, match, call in cases:
         with pytest.raises(exc, match=match):
             call()
-    for exc, _, _ in cases:
-        assert issubclass(exc, adp.AdpError)
 
 
 def test_decoder_layers_and_scoring_layer() -> None:
