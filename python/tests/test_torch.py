@@ -194,7 +194,17 @@ def test_bfloat16_model_scores_close_to_float32() -> None:
     assert (s16 - f32).abs().max().item() < 0.05 * f32.abs().max().item()
 
 
-def test_vision_selector_caches_queries_and_keeps_positions() -> None:
+def test_vision_selector_caches_queries_and_keeps_positions(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    built: list[tuple[int, ...]] = []
+    build = at.TorchQuery.build
+
+    def counting(text: Any, *args: Any, **kwargs: Any) -> Any:
+        built.append(tuple(text.shape))
+        return build(text, *args, **kwargs)
+
+    monkeypatch.setattr(at.TorchQuery, "build", staticmethod(counting))
     model = tiny_qwen2()
     sel = at.VisionSelector(
         model.layers[0], ratio=0.5, views=[16, 16], split=[0.4, 0.6], cache_size=2
@@ -202,6 +212,7 @@ def test_vision_selector_caches_queries_and_keeps_positions() -> None:
     text, vision = states(11, 1, 7, HIDDEN), states(12, 1, 32, HIDDEN)
     ids = torch.arange(7).unsqueeze(0)
     first = sel.select(vision, text, token_ids=ids, positions=(1, 5))
+    assert len(built) == 1
     assert first.pruned
     assert first.embeddings.shape == (1, 16, HIDDEN)
     assert first.indices is not None
@@ -217,13 +228,25 @@ def test_vision_selector_caches_queries_and_keeps_positions() -> None:
         36,
         37,
     ]
-    # token ids at layer 0 are the text's content (its embeddings): served from the cache
-    again = sel.select(vision, text * 2.0, token_ids=ids)
-    assert again.indices is not None
-    assert torch.equal(again.indices, first.indices)
-    fresh = sel.select(vision, -text)  # no key: rebuilt
-    assert fresh.scores is not None
+    # Token ids at layer 0 are the text's content (its embeddings): the query is served
+    # from the cache, not built again, even for other states under the same ids. They are
+    # shifted, a change the layer's RMSNorm does not cancel (a scale it would): without
+    # the cache they score otherwise.
     assert first.scores is not None
+    shifted = text + 1.0
+    again = sel.select(vision, shifted, token_ids=ids)
+    assert len(built) == 1
+    assert again.scores is not None
+    assert torch.equal(again.scores, first.scores)
+    uncached = at.VisionSelector(
+        model.layers[0], ratio=0.5, views=[16, 16], split=[0.4, 0.6], cache_size=0
+    ).select(vision, shifted, token_ids=ids)
+    assert len(built) == 2
+    assert uncached.scores is not None
+    assert not torch.equal(uncached.scores, first.scores)
+    fresh = sel.select(vision, -text)  # no key: rebuilt
+    assert len(built) == 3
+    assert fresh.scores is not None
     assert not torch.equal(fresh.scores, first.scores)
     sel.query(text, token_ids="b")
     sel.query(text, token_ids="c")
