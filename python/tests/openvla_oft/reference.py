@@ -37,9 +37,44 @@ def brute_force(model: Any, text: Any, vision: Any) -> Any:
     return logits.mean(dim=(0, 1))
 
 
+def keep_count(ratio: float, vision: int) -> int:
+    """SPEC §6, the reference's total: ``max(1, round(ρ·L_vis))``, Python's round (half to
+    even) as the reference's own code rounds."""
+    return max(1, round(ratio * vision))
+
+
+def view_quotas(k: int, views: list[int], split: Any) -> list[int]:
+    """SPEC §6, the reference's quotas, written out: ``p_c = α_c / Σα`` (two weights for
+    more than two views: the first for view 1, the second shared by the rest),
+    ``k_c = max(1, round(k·p_c))``, the sum repaired by stepping through the views in
+    descending weight (stable), adding 1 or removing 1 from views above 1, then clipped
+    to the view sizes."""
+    if isinstance(split, str):  # the reference's "0.4:0.6"
+        split = [float(w) for w in split.split(":")]
+    if split is None:
+        weights = [1.0] * len(views)
+    elif len(split) == len(views):
+        weights = [float(w) for w in split]
+    else:
+        first, rest = split
+        weights = [float(first)] + [rest / (len(views) - 1)] * (len(views) - 1)
+    shares = [w / sum(weights) for w in weights]
+    quotas = [max(1, round(k * p)) for p in shares]
+    order = sorted(range(len(views)), key=lambda c: -shares[c])
+    step = 0
+    while sum(quotas) != k:
+        c = order[step % len(order)]
+        step += 1
+        if sum(quotas) < k:
+            quotas[c] += 1
+        elif quotas[c] > 1:
+            quotas[c] -= 1
+    return [min(q, n) for q, n in zip(quotas, views)]
+
+
 def reference_kept(scores: Any, ratio: float, views: list[int], split: Any) -> list[int]:
     """SPEC §6 by sorting: per view the ``k_c`` largest, equal scores by lower index."""
-    quotas = adp.view_quotas(adp.keep_count(ratio, sum(views)), views, split)
+    quotas = view_quotas(keep_count(ratio, sum(views)), views, split)
     kept, start = [], 0
     for size, quota in zip(views, quotas):
         order = sorted(range(size), key=lambda i: (-float(scores[start + i]), i))

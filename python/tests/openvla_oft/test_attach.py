@@ -19,8 +19,10 @@ from openvla_reference import (  # noqa: E402
     Capture,
     assert_same_selection,
     brute_force,
+    keep_count,
     pruned_gate,
     reference_kept,
+    view_quotas,
 )
 
 from adp.integrations import openvla_oft  # noqa: E402
@@ -93,7 +95,7 @@ def test_pruned_forward_keeps_the_reference_patches(
         scores = brute_force(model, seen.text[0], seen.vision[0])
         want = reference_kept(scores, ratio, views, split)
         k = len(want)
-        assert k == adp.keep_count(ratio, ov.PATCHES * images)
+        assert k == keep_count(ratio, ov.PATCHES * images)
         with openvla_oft.attach(model, gate=pruned_gate(), ratio=ratio, split=split) as handle:
             with ov.LanguageModelInputs(model) as pruned:
                 actions, hidden = ov.predict(model, heads, head, proprio, **inp)
@@ -267,8 +269,8 @@ def test_config_gives_gate_ratio_and_split(
         ov.predict(model, heads, "l1", False, **ov.inputs(2))
         kept = handle.last_indices[0]
         views = [ov.PATCHES] * 2
-        assert kept.numel() == adp.keep_count(0.3, sum(views))
-        assert int((kept < views[0]).sum()) == adp.view_quotas(kept.numel(), views, [0.25, 0.75])[0]
+        assert kept.numel() == keep_count(0.3, sum(views))
+        assert int((kept < views[0]).sum()) == view_quotas(kept.numel(), views, [0.25, 0.75])[0]
     # The reference's static pruning (use_dynamic_visual_strategy = false): the gate
     # from that config prunes every window.
     static = {"qk_keep_ratio": 0.5, "use_dynamic_visual_strategy": False}

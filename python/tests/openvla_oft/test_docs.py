@@ -376,7 +376,6 @@ def test_doc_snippets_run_an_episode(
     out = capsys.readouterr().out
     assert "torch.Size([1, 24])" in out
     assert "split: 3 view weights" in out
-    assert isinstance(adp.Gate, type)
 
 
 def test_the_deploy_server_serves_recorded_episodes(

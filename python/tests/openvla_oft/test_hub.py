@@ -19,6 +19,8 @@ import adp
 
 torch = pytest.importorskip("torch")
 
+from openvla_reference import keep_count  # noqa: E402
+
 from adp.integrations import openvla_oft  # noqa: E402
 
 # What upstream's update_auto_map writes into a checkpoint's config.json.
@@ -85,5 +87,5 @@ def test_attach_to_the_hub_model_gives_the_local_results(
     assert kept["hub"][3] == kept["local"][3]
     vision = 2 * ov.PATCHES
     full_length = 1 + vision + 1 + int(head == "diffusion") + 16 + 1 + 56 + 1
-    assert kept["hub"][3][0] == full_length - (vision - adp.keep_count(0.5, vision))
+    assert kept["hub"][3][0] == full_length - (vision - keep_count(0.5, vision))
     assert not np.array_equal(kept["hub"][1], want[0])  # pruning changed the actions

@@ -16,6 +16,7 @@ from openvla_reference import (
     Capture,
     assert_same_selection,
     brute_force,
+    keep_count,
     pruned_gate,
     reference_kept,
 )
@@ -54,7 +55,7 @@ def test_one_camera_accepts_the_reference_split_with_a_note(
     with handle:
         assert handle.split == [0.4, 0.6]  # as configured; no effect on one view
         assert len(handle.notes) == 1
-        assert handle.kept() == adp.keep_count(0.5, ov.PATCHES)
+        assert handle.kept() == keep_count(0.5, ov.PATCHES)
         ov.predict(model, heads, "l1", False, **inp)
         got = handle.last_indices[0].tolist()
         with warnings.catch_warnings():
@@ -79,7 +80,7 @@ def test_a_camera_removed_after_attach_is_noted_at_the_call(
         try:
             with pytest.warns(UserWarning, match=NOTE):
                 ov.predict(model, heads, "l1", False, **ov.inputs(1))
-            assert handle.last_indices.shape == (1, adp.keep_count(0.5, ov.PATCHES))
+            assert handle.last_indices.shape == (1, keep_count(0.5, ov.PATCHES))
             assert len(handle.notes) == 1
         finally:
             model.vision_backbone.set_num_images_in_input(2)
@@ -159,7 +160,7 @@ def test_a_padded_batch_is_scored_without_its_padding(
         with pytest.raises(RuntimeError, match=r"shape '\[8, 7\]' is invalid"):
             ov.predict(model, heads, "l1", False, **batch)
         got = h.last_indices
-    assert got.shape == (2, adp.keep_count(0.5, sum(views)))
+    assert got.shape == (2, keep_count(0.5, sum(views)))
     if batch_mean:
         assert torch.equal(got[0], got[1])
         mean = (per_sample[0] + per_sample[1]) / 2
