@@ -56,16 +56,60 @@ fn decisions(r: &Run) -> Vec<serde_json::Value> {
     json_lines(&r.stdout)
 }
 
+/// The message end time of each Chunk record, with its byte range.
+fn chunk_ends(bytes: &[u8]) -> Vec<(usize, usize, u64)> {
+    records(bytes)
+        .into_iter()
+        .filter(|r| r.0 == OP_CHUNK)
+        .map(|(_, start, end)| {
+            // Chunk: opcode, length, message_start_time, message_end_time, …
+            let at = start + 9 + 8;
+            (
+                start,
+                end,
+                u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()),
+            )
+        })
+        .collect()
+}
+
+/// Where a chunk's records (compressed, under its CRC) lie inside the Chunk record.
+fn chunk_payload(bytes: &[u8], start: usize) -> usize {
+    // opcode, length, start time, end time, uncompressed size, CRC, compression string.
+    let at = start + 9 + 8 + 8 + 8 + 4;
+    let name = u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+    at + 4 + name + 8
+}
+
+/// For each flip: the replay's decisions that depend only on data before the damaged
+/// record are the intact run's, line for line. A decision for window `k` is made when
+/// chunk `k`'s message closes window `k − 1`, so it is safe when that message lies in a
+/// chunk that ends before the flip. A flip in a chunk's compressed records (under its CRC)
+/// must be seen: the run says the file is damaged (exit 1 or 3, or 2 with nothing intact
+/// before it); a flip elsewhere may go unseen only if the decisions are all the intact
+/// ones.
 #[test]
 fn flipped_bytes_never_panic_and_keep_what_is_intact() {
     let (bytes, n) = valid_log();
     let dir = TempDir::new("flips");
-    let whole = replay(&dir, "whole.mcap", &bytes);
+    let intact = dir.file("whole.mcap", &bytes);
+    let whole = run(["replay", intact.to_str().unwrap(), "--json"]);
     assert_eq!(whole.code, 0, "{}", whole.stderr);
     let whole = decisions(&whole);
     assert_eq!(whole.len(), n);
+    let (events, _) = adp_log::read_events(&intact, &adp_log::ReadOptions::default()).unwrap();
+    // The log time of chunk k's message, k from 1.
+    let chunk_times: Vec<u64> = events
+        .iter()
+        .filter_map(|e| match e {
+            adp_log::Event::Chunk(c) => Some(c.log_time),
+            _ => None,
+        })
+        .collect();
+    let chunks = chunk_ends(&bytes);
+    assert!(chunks.len() >= 6, "{} chunks", chunks.len());
     let mut rng = Rng::new(99);
-    let mut codes = [0usize; 4];
+    let (mut seen, mut in_payload, mut compared) = (0, 0, 0);
     for i in 0..120 {
         let mut damaged = bytes.clone();
         let at = MAGIC + rng.below(bytes.len() - MAGIC);
@@ -77,26 +121,59 @@ fn flipped_bytes_never_panic_and_keep_what_is_intact() {
             r.code,
             r.stderr
         );
-        codes[r.code as usize] += 1;
         match r.code {
             2 => assert!(
                 r.stderr.starts_with("Error: "),
                 "flip at {at}: {}",
                 r.stderr
             ),
-            3 => assert!(r.stderr.contains("byte"), "flip at {at}: {}", r.stderr),
+            1 | 3 => assert!(r.stderr.contains("byte"), "flip at {at}: {}", r.stderr),
             _ => {}
         }
-        // A flip the CRC catches drops its chunk (exit 1 or 3); one in a part replay does
-        // not read (the summary, a message index) changes nothing, and the run exits 0
-        // with the intact run's decisions exactly.
+        seen += usize::from(r.code != 0);
+        let got = decisions(&r);
         if r.code == 0 {
-            assert_eq!(decisions(&r), whole, "flip at {at}");
-        } else {
-            assert!(decisions(&r).len() <= n, "flip at {at}");
+            // Unseen damage (the summary, a message index, a chunk's time range):
+            // nothing may have changed.
+            assert_eq!(got, whole, "flip at {at}");
         }
+        let hit = chunks
+            .iter()
+            .find(|(start, end, _)| (*start..*end).contains(&at));
+        if let Some(&(start, _, _)) = hit {
+            if at >= chunk_payload(&bytes, start) {
+                in_payload += 1;
+                assert_ne!(r.code, 0, "flip at {at}, inside a chunk's records, unseen");
+            }
+        }
+        // Everything in the chunks that end before the flip is intact.
+        let intact_until = chunks
+            .iter()
+            .take_while(|(_, end, _)| *end <= at)
+            .last()
+            .map_or(0, |c| c.2);
+        let safe = whole
+            .iter()
+            .take_while(|d| {
+                let k = d["window"].as_u64().unwrap() as usize;
+                chunk_times.get(k - 1).is_some_and(|&t| t <= intact_until)
+            })
+            .count();
+        compared += safe;
+        assert!(
+            got.len() >= safe,
+            "flip at {at}: {} of {safe} safe decisions",
+            got.len()
+        );
+        assert_eq!(got[..safe], whole[..safe], "flip at {at}");
     }
-    eprintln!("exit codes over 120 flips: {codes:?}");
+    // The flips reach the data: most land in chunks' records, and damage is seen.
+    assert!(
+        in_payload >= 60,
+        "{in_payload} of 120 flips in chunk records"
+    );
+    assert!(seen >= in_payload, "{seen} runs saw damage");
+    assert!(compared >= 120 * n / 4, "{compared} decisions compared");
 }
 
 #[test]
