@@ -5,7 +5,6 @@
 mod common;
 
 use std::path::Path;
-use std::time::{Duration, Instant};
 
 use common::*;
 
@@ -151,14 +150,13 @@ fn inspect_of_a_folder_is_bad_input() {
 }
 
 #[test]
-fn a_config_from_dev_zero_is_refused_promptly() {
+fn a_config_from_dev_zero_is_refused() {
+    // (How much the cap reads is bounded by adp-core's hostile tests, in bytes.)
     let dir = TempDir::new("dev-zero");
     let log = log_file(&dir, "in.mcap");
-    let start = Instant::now();
     let r = run(["replay", log.to_str().unwrap(), "--config", "/dev/zero"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("larger than"), "{}", r.stderr);
-    assert!(start.elapsed() < Duration::from_secs(20));
 }
 
 /// Seeded generator of hostile command lines.
@@ -175,7 +173,8 @@ impl Gen {
 }
 
 /// The property over generated command lines: every run exits 0, 1, 2 or 3 (never a
-/// panic, an abort or a hang: `run` checks), and no input file changes.
+/// panic or an abort: `run` checks; a hang is left to the harness's timeout), and no
+/// input file changes.
 #[test]
 fn generated_command_lines_exit_with_a_documented_code_and_keep_inputs() {
     let dir = TempDir::new("generated");
@@ -349,8 +348,29 @@ fn a_named_pose_field_that_never_decodes_is_an_error() {
     assert!([0, 1].contains(&r.code), "{}", r.stderr);
 }
 
+/// `adp-cli ARGS` under an address-space limit of `kib` KiB (`ulimit -v`): an allocation
+/// past it fails, and the process aborts.
+#[cfg(unix)]
+fn run_limited(kib: u64, args: &[&str]) -> Run {
+    let out = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kib} && exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(args)
+        .output()
+        .expect("spawn sh");
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
 /// A logged decision's window number comes from the file: `2^33` or `2^40` must cost one
-/// entry of the audit, not memory of its size (it once took 1 GB, or aborted).
+/// entry of the audit, not memory of its size (it once took 1 GB, or aborted). Measured
+/// in memory: the replay runs under a 256 MiB address-space limit (it needs under 64 MiB;
+/// a bitmap up to window 2^33 alone is 1 GiB).
+#[cfg(unix)]
 #[test]
 fn a_huge_logged_window_number_is_audited_in_bounded_memory() {
     for window in [1u64 << 33, 1 << 40, u64::MAX] {
@@ -379,8 +399,7 @@ fn a_huge_logged_window_number_is_audited_in_bounded_memory() {
         }
         let dir = TempDir::new("huge-window");
         let log = dir.file("ep.mcap", &w.finish().unwrap().into_inner());
-        let started = Instant::now();
-        let r = run(["replay", log.to_str().unwrap(), "--json"]);
+        let r = run_limited(256 << 10, &["replay", log.to_str().unwrap(), "--json"]);
         // Window 5 was replayed but logged under another number: a mismatch, reported.
         assert_eq!(r.code, 1, "window {window}: {}\n{}", r.stdout, r.stderr);
         assert!(
@@ -389,6 +408,42 @@ fn a_huge_logged_window_number_is_audited_in_bounded_memory() {
             r.stdout,
             r.stderr
         );
-        assert!(started.elapsed() < Duration::from_secs(30));
     }
+}
+
+/// `adp-cli replay … --json | head -1`: the reader goes away after a line while most of
+/// the output (a line a window, far more than a pipe holds) is still to be written; that
+/// is not an error: exit 0, nothing on stderr. (It was exit 2, "Broken pipe", when the
+/// write failed inside serde_json, which keeps the I/O error out of the error chain.)
+#[test]
+fn a_reader_that_goes_away_is_no_error() {
+    use std::io::{BufRead, BufReader, Read};
+    use std::process::{Command, Stdio};
+
+    let dir = TempDir::new("closed-pipe");
+    let log = dir.file(
+        "long.mcap",
+        &json_log(&episode(5, 20_000, 2), &JsonLog::default()),
+    );
+    let mut child = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(["replay", log.to_str().unwrap(), "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    // The reader is dropped here: the pipe closes.
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert!(first.starts_with('{'), "{first}");
+    assert_eq!((status.code(), stderr.as_str()), (Some(0), ""));
 }

@@ -1,6 +1,6 @@
 //! Shared helpers of the end-to-end tests: synthetic episodes, logs written in both
 //! encodings (the project's JSON through adp-log's writer; ROS 2 CDR through the mcap
-//! crate and adp-testkit's CDR encoder), the built binary run with a timeout, and a gate
+//! crate and adp-testkit's CDR encoder), the built binary run (a panic fails), and a gate
 //! run in-process on the same inputs as the independent reference.
 #![allow(dead_code, clippy::unwrap_used, clippy::expect_used)]
 
@@ -8,7 +8,6 @@ use std::collections::BTreeMap;
 use std::io::{Cursor, Read};
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use adp_core::{Decision, Gate, GateConfig};
 use adp_log::{ChunkCompression, EpisodeWriter, LogMetadata, LoggedDecision, WriterOptions};
@@ -223,7 +222,7 @@ pub struct Run {
     pub stderr: String,
 }
 
-/// Runs the built binary with a 60 s limit; a hang or a panic fails the test.
+/// Runs the built binary; a panic fails the test.
 pub fn run<I, S>(args: I) -> Run
 where
     I: IntoIterator<Item = S>,
@@ -249,17 +248,8 @@ where
         err.read_to_string(&mut s).unwrap();
         s
     });
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("adp-cli {args:?} hung");
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
+    // A hang is left to the harness's timeout: no verdict here depends on the clock.
+    let status = child.wait().unwrap();
     let run = Run {
         code: status.code().unwrap_or(-1),
         stdout: t_out.join().unwrap(),
