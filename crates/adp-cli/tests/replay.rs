@@ -438,8 +438,11 @@ fn usage_errors_exit_2_and_help_lists_exit_codes() {
     assert!(r.stderr.contains("openvla-oft-7b"), "{}", r.stderr);
 }
 
+/// A change detector, not evidence: the bundled example agrees with the decisions the
+/// same gate logged into it when it was generated; they change when the gate or the
+/// example does. SPEC checks them in `bundled_example_by_hand_from_its_poses`.
 #[test]
-fn bundled_example_replays_and_agrees() {
+fn bundled_example_replays_and_agrees_change_detector() {
     let example = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../examples/pick_place.mcap"
@@ -487,4 +490,114 @@ fn a_pose_stamped_with_the_next_chunk_still_ends_its_window() {
     for (line, d) in lines.iter().zip(&expected) {
         assert_line(line, d);
     }
+}
+
+/// The `official` preset's decisions on the bundled example, recomputed from the log's
+/// poses with the mcap crate and SPEC §1–4 written out here: windows cut at the chunk
+/// messages (window i from the last pose at or before chunk i to the last pose before
+/// chunk i + 1; the last one once it holds a pose after each action), net δ in the
+/// reference's float order, the extrema rule with τ = 3, the reference's ties and
+/// history (3 deltas), no cold start, a reset after 3 pruned.
+#[test]
+fn bundled_example_by_hand_from_its_poses() {
+    let example = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/pick_place.mcap"
+    );
+    let bytes = std::fs::read(example).unwrap();
+    let mut chunks: Vec<u64> = Vec::new();
+    let mut poses: Vec<(u64, [f64; 3])> = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        match m.channel.topic.as_str() {
+            "/adp/actions" => chunks.push(m.log_time),
+            "/adp/ee_pose" => {
+                let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                let p = &v["pose"]["position"];
+                let xyz = ["x", "y", "z"].map(|k| p[k].as_f64().unwrap());
+                poses.push((m.log_time, xyz));
+            }
+            _ => {}
+        }
+    }
+    chunks.sort_unstable();
+    poses.sort_by_key(|p| p.0);
+    let omega = 8;
+    let last_at = |t: u64, strict: bool| {
+        poses
+            .iter()
+            .rposition(|p| if strict { p.0 < t } else { p.0 <= t })
+            .unwrap()
+    };
+    let mut deltas = Vec::new();
+    for (i, &start) in chunks.iter().enumerate() {
+        let first = last_at(start, false);
+        let last = match chunks.get(i + 1) {
+            Some(&next) => last_at(next, true),
+            None if poses.len() - 1 - first >= omega => poses.len() - 1,
+            None => break,
+        };
+        let (a, b) = (poses[first].1, poses[last].1);
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        deltas.push(((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]).sqrt());
+    }
+    // (window, state, reason, δ, max, min, streak), each window deciding the next.
+    let mut want = Vec::new();
+    let mut streak = 0u32;
+    for (i, &delta) in deltas.iter().enumerate() {
+        let (mut state, mut reason, max, min) = if i + 1 < 3 {
+            ("full", "insufficient_history", None, None)
+        } else {
+            let (hi, lo) = (
+                deltas[i - 2].max(deltas[i - 1]),
+                deltas[i - 2].min(deltas[i - 1]),
+            );
+            let (state, reason) = if delta >= hi {
+                ("pruned", "above")
+            } else if delta < lo {
+                ("full", "below")
+            } else {
+                ("pruned", "middle_prune")
+            };
+            (state, reason, Some(hi), Some(lo))
+        };
+        if state == "pruned" && streak == 3 {
+            (state, reason) = ("full", "streak_reset");
+        }
+        streak = if state == "pruned" { streak + 1 } else { 0 };
+        want.push((i as u64 + 2, state, reason, delta, max, min, streak));
+    }
+    // (Without the audit: the logged decisions are not the reference here.)
+    let r = run(["replay", example, "--json", "--no-audit"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let lines = json_lines(&r.stdout);
+    assert_eq!((lines.len(), want.len()), (32, 32));
+    let close = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => (a - b).abs() <= 1e-12 * b.abs(),
+        (a, b) => a == b,
+    };
+    for (line, w) in lines.iter().zip(&want) {
+        assert_eq!(line["window"], w.0, "{line}");
+        assert_eq!(line["state"], w.1, "{line}");
+        assert_eq!(line["reason"], w.2, "{line}");
+        assert_eq!(line["streak"], w.6, "{line}");
+        assert!(
+            close(line["delta"].as_f64(), Some(w.3)),
+            "{line}: δ {}",
+            w.3
+        );
+        assert!(
+            close(line["thresholds"]["max"].as_f64(), w.4),
+            "{line}: {:?}",
+            w.4
+        );
+        assert!(
+            close(line["thresholds"]["min"].as_f64(), w.5),
+            "{line}: {:?}",
+            w.5
+        );
+    }
+    // Every reason of the rule and the reset occur, so no one-answer gate agrees.
+    let reasons: std::collections::BTreeSet<&str> = want.iter().map(|w| w.2).collect();
+    assert_eq!(reasons.len(), 5, "{reasons:?}");
 }
