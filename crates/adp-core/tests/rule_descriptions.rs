@@ -201,8 +201,13 @@ fn every_rule_fills_exactly_the_thresholds_it_names() {
             );
             let mut state = RuleState::new(rule, State::Full).unwrap();
             let mut compared = 0;
+            let (mut seen, mut ema) = (Vec::new(), None::<f64>);
             for d in deltas(200) {
                 let a = state.answer(d, State::Full);
+                // SPEC §3's statistics over the deltas so far, written out here.
+                seen.push(d);
+                let m = ema.map_or(d, |m| (1.0 - c.alpha) * m + c.alpha * d);
+                ema = Some(m);
                 let filled: BTreeSet<&str> = a
                     .thresholds
                     .pairs()
@@ -219,9 +224,28 @@ fn every_rule_fills_exactly_the_thresholds_it_names() {
                         compared += 1;
                     }
                 }
-                // The pairs in the rule's order are its names, in order.
-                let of: Vec<&str> = a.thresholds.of(&rule).map(|p| p.0).collect();
-                assert_eq!(of, rule.thresholds());
+                // The values the rule names, in its order, are those statistics.
+                if matches!(a.reason, Reason::InsufficientHistory | Reason::Baseline) {
+                    continue;
+                }
+                let prev = &seen[seen.len().saturating_sub(c.tau as usize)..seen.len() - 1];
+                let want: Vec<f64> = match kind {
+                    RuleKind::Mean => vec![seen.iter().sum::<f64>() / seen.len() as f64],
+                    RuleKind::Ema => vec![m],
+                    RuleKind::Extrema => vec![
+                        prev.iter().copied().fold(f64::MIN, f64::max),
+                        prev.iter().copied().fold(f64::MAX, f64::min),
+                    ],
+                    _ => vec![],
+                };
+                let of: Vec<f64> = a.thresholds.of(&rule).map(|p| p.1.unwrap()).collect();
+                assert_eq!(of.len(), want.len(), "{rule}: {a:?}");
+                for (got, want) in of.iter().zip(&want) {
+                    assert!(
+                        (got - want).abs() <= 1e-12 * want.abs(),
+                        "{rule}: {got} vs {want}"
+                    );
+                }
             }
             assert_eq!(compared > 0, !named.is_empty(), "{rule}");
         }
