@@ -14,14 +14,19 @@ use clap::error::ErrorKind;
 use crate::cli::{Cli, Command};
 use crate::commands;
 
-/// Whether `e` is a write to a reader that went away (`adp-cli replay … | head`).
+/// Whether `e` is a write to a reader that went away: an I/O error, the replay library's
+/// observer error, or a JSON writer's (serde_json keeps the I/O error inside its own, out
+/// of the error chain).
 fn broken_pipe(e: &anyhow::Error) -> bool {
+    use std::io::ErrorKind::BrokenPipe;
     e.chain().any(|c| {
         let io = c.downcast_ref::<std::io::Error>().or_else(|| {
             c.downcast_ref::<adp_replay::ReplayError>()
                 .and_then(adp_replay::ReplayError::observer_io)
         });
-        io.is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+        io.is_some_and(|io| io.kind() == BrokenPipe)
+            || c.downcast_ref::<serde_json::Error>()
+                .is_some_and(|j| j.io_error_kind() == Some(BrokenPipe))
     })
 }
 
