@@ -44,7 +44,10 @@ fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
 ///
 /// `model`: a preset name (`"openvla-oft-7b"`) or a dict with `name`, `layers`, `hidden`,
 /// `intermediate`, `heads` (`{"heads", "kv_heads", "head_dim"}`) and `sequence`
-/// (`{"bos", "vision", "proprio", "text", "action", "stop"}`). `scoring`: how `F_score` is
+/// (`{"bos", "vision", "proprio", "text", "action", "stop"}`), and for a flow-matching VLA
+/// (presets `smolvla`, `pi0`, `pi05`) an `expert` (`{"layers", "cross_layers", "hidden",
+/// "intermediate", "heads", "prefix_kv", "tokens", "steps"}`: the action expert, whose
+/// `steps` denoising steps attend to the pruned prefix). `scoring`: how `F_score` is
 /// counted: `"naive"` (projections and `Q·Kᵀ`, the paper's count), `"factorised"`,
 /// `"cached"` (query built once per instruction), `"free"`. Returns a dict: `model`,
 /// `ratio`, `pruned_share`, `kept`, `sequence_len`, `pruned_sequence_len`, `base_flops`,

@@ -4,7 +4,9 @@
 //! It assumes one forward pass per window (a policy that decodes one chunk per forward, as
 //! OpenVLA-OFT does), `k = max(1, round(ρ·L_vis))` vision tokens kept in pruned windows,
 //! and the paper's count of the scoring cost (both projections and every head's logits at
-//! the scoring layer); the LLM backbone only (no vision encoder, no action head).
+//! the scoring layer); the LLM backbone only (no vision encoder, no action head), or for a
+//! flow-matching VLA (a preset with an action expert: `smolvla`, `pi0`, `pi05`) the
+//! backbone's prefill and the expert's denoising steps over the cached prefix.
 
 use adp_core::flops::{ModelCost, Scoring};
 use adp_core::select::Rounding;
@@ -28,11 +30,24 @@ pub struct Estimate {
     pub flops_ratio: f64,
     /// `1 − F_episode / F_base`: the share of the full-vision FLOPs saved.
     pub saved: f64,
+    /// Whether the model has an action expert whose denoising steps are counted.
+    pub expert: bool,
 }
 
-/// What the estimate assumes, in one line.
-pub const ASSUMES: &str = "one forward per window, LLM backbone only, the paper's scoring \
-    count (projections and per-head Q·Kᵀ), k = max(1, round(ρ·L_vis))";
+impl Estimate {
+    /// What the estimate assumes, in one line: which parts of the model it counts.
+    pub fn assumes(&self) -> String {
+        let counted = if self.expert {
+            "the VLM backbone's prefill and the action expert's denoising steps"
+        } else {
+            "LLM backbone only"
+        };
+        format!(
+            "one forward per window, {counted}, the paper's scoring count (projections and \
+             per-head Q·Kᵀ), k = max(1, round(ρ·L_vis))"
+        )
+    }
+}
 
 /// The estimate for `model` (a preset name) at keep ratio `ratio` and pruned share `gamma`.
 ///
@@ -55,6 +70,7 @@ pub fn estimate(model: &str, ratio: f64, gamma: f64) -> Result<Estimate> {
         vision: cost.sequence.vision,
         flops_ratio: report.flops_ratio,
         saved: 1.0 - report.mean_flops / report.base_flops,
+        expert: cost.expert.is_some(),
     })
 }
 
@@ -80,5 +96,18 @@ mod tests {
         assert_eq!(none.flops_ratio, 1.0);
         assert!(estimate("gpt", 0.5, 0.1).is_err());
         assert!(check("openvla-oft-7b", 1.5).is_err());
+        assert!(e.assumes().contains("LLM backbone only"), "{}", e.assumes());
+    }
+
+    #[test]
+    fn an_expert_preset_says_it_counts_the_expert() {
+        let e = estimate("smolvla", 0.5, 0.44).unwrap();
+        assert!(e.expert);
+        assert!(e.assumes().contains("action expert"), "{}", e.assumes());
+        assert!(
+            !e.assumes().contains("LLM backbone only"),
+            "{}",
+            e.assumes()
+        );
     }
 }

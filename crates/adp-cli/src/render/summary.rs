@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use adp_replay::audit::{AuditReport, Kind, Mismatch};
-use adp_replay::cost::{ASSUMES, Estimate};
+use adp_replay::cost::Estimate;
 use adp_replay::episode::{self, Episode};
 use adp_replay::{FileReport, Integrity, ReplayOptions, Tally};
 
@@ -25,13 +25,14 @@ fn share(t: &Tally) -> String {
 pub fn flops(e: &Estimate) -> String {
     format!(
         "{} at ρ = {} (k = {} of {} vision tokens kept when pruned): {:.3}× fewer FLOPs, \
-         {:.1} % saved\n              assumes {ASSUMES}",
+         {:.1} % saved\n              assumes {}",
         e.model,
         e.ratio,
         e.kept,
         e.vision,
         e.flops_ratio,
-        e.saved * 100.0
+        e.saved * 100.0,
+        e.assumes()
     )
 }
 
@@ -294,8 +295,12 @@ pub fn files_summary(
     if let Some(e) = options.estimate(0.0) {
         let _ = writeln!(
             s,
-            "saved: FLOPs share saved on {} at ρ = {} (k = {} of {}); assumes {ASSUMES}",
-            e.model, e.ratio, e.kept, e.vision
+            "saved: FLOPs share saved on {} at ρ = {} (k = {} of {}); assumes {}",
+            e.model,
+            e.ratio,
+            e.kept,
+            e.vision,
+            e.assumes()
         );
     }
     let _ = write!(s, "\n{}", episode::totals_table(episodes));
