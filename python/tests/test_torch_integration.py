@@ -148,7 +148,8 @@ def test_patches_restore_exactly_and_refuse_copies() -> None:
     assert torch.equal(policy.select_action(x), policy.lin(x))
     assert len(calls) == 1
     assert patches.active
-    for copier, what in ((copy.deepcopy, "deepcopy"), (pickle.dumps, "pickle")):
+    copiers = ((copy.copy, "copy"), (copy.deepcopy, "deepcopy"), (pickle.dumps, "pickle"))
+    for copier, what in copiers:
         with pytest.raises(adp.InvalidValueError, match=f"{what}: adp is attached to this Policy"):
             copier(policy)
     # A later patch on top of ours: restoring would drop it, so it is refused.
@@ -161,6 +162,9 @@ def test_patches_restore_exactly_and_refuse_copies() -> None:
     assert not patches.active
     assert vars(policy).keys() == before.keys()
     assert copy.deepcopy(policy) is not policy  # copies work again
+    shallow = copy.copy(policy)
+    assert "select_action" not in vars(shallow)
+    assert "__reduce_ex__" not in vars(shallow)
 
 
 def test_patches_hold_their_objects_weakly() -> None:

@@ -17,8 +17,8 @@ from the policy loop. The kit gives it:
   method's ``__self__``, any proxy whose method is another object's), or refuses with a
   message naming what to attach to.
 - **Patches.** :class:`Patches` sets instance attributes and restores them exactly;
-  a patched model refuses ``copy.deepcopy`` and pickling (the copy would run the
-  original's patches) with a message to detach first.
+  a patched model refuses ``copy.copy``, ``copy.deepcopy`` and pickling (the copy would
+  run the original's patches) with a message to detach first.
 - **Calls.** :class:`Calls` counts ``forwards`` and ``pruned_forwards`` and raises when a
   call decided ``pruned`` never reached the patched vision path (the patched object is
   not the one that ran): a wrapper is never a silent no-op.
@@ -48,6 +48,7 @@ import dataclasses
 import inspect
 import os
 import re
+import sys
 import threading
 import time
 import weakref
@@ -353,6 +354,32 @@ class _Patch:
         return f"<adp patch of {self.__qualname__}>"
 
 
+class _CopyGuard:
+    """Set as a patched object's ``__reduce_ex__``, which ``copy.copy``, ``copy.deepcopy``
+    and pickle read from the instance (``nn.Module`` defines no ``__copy__``): a shallow
+    copy would share the patches, bound to the original, and run them on the original's
+    state; deep copies and pickles would carry them too. Each is refused, named."""
+
+    def __init__(self, obj: Any) -> None:
+        self._owner = type(obj).__name__
+
+    def __call__(self, protocol: Any = None) -> Any:
+        caller = sys._getframe(1)
+        copying = caller.f_globals.get("__name__") == "copy"
+        what = caller.f_code.co_name if copying else "pickle"
+        raise InvalidValueError(
+            f"{what}: adp is attached to this {self._owner} (its patches are bound to the "
+            "original model); detach first (handle.detach()), copy or save, then attach to "
+            "each model that should prune"
+        )
+
+    def __deepcopy__(self, memo: Any) -> Any:
+        return self(None)
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        return self(protocol)
+
+
 class Patches:
     """Instance patches, restored exactly: each :meth:`add` sets ``obj.name`` in the
     instance's ``__dict__`` (the class and its files are never touched), and
@@ -367,11 +394,16 @@ class Patches:
     def add(self, obj: Any, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         """Sets ``obj.name`` to a wrapper calling ``fn`` (its ``__wrapped__`` the current
         ``obj.name``) and returns the wrapper."""
-        had = name in vars(obj)
+        if not any(ref() is obj for ref, *_ in self._entries):
+            self._set(obj, "__reduce_ex__", _CopyGuard(obj))
         patch = _Patch(fn, getattr(obj, name, None), obj)
-        self._entries.append((weakref.ref(obj), name, had, vars(obj).get(name), weakref.ref(patch)))
-        object.__setattr__(obj, name, patch)
+        self._set(obj, name, patch)
         return patch
+
+    def _set(self, obj: Any, name: str, value: Any) -> None:
+        had = name in vars(obj)
+        self._entries.append((weakref.ref(obj), name, had, vars(obj).get(name), weakref.ref(value)))
+        object.__setattr__(obj, name, value)
 
     @property
     def active(self) -> bool:

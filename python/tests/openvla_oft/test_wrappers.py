@@ -3,9 +3,9 @@
 actions as attaching to the model itself; forwarding proxies of one's own are in
 test_torch_integration.py); a wrapper without ``predict_action`` is refused naming what
 it wraps; a call that was to prune and never reached the patched vision path raises;
-deepcopy of an attached model is refused (pickling too, in test_torch_integration.py:
-upstream's model does not pickle even unattached), and a copy made after detach is
-attached on its own."""
+deep and shallow copies of an attached model are refused (pickling too, in
+test_torch_integration.py: upstream's model does not pickle even unattached), and a copy
+made after detach is attached on its own."""
 
 from __future__ import annotations
 
@@ -143,11 +143,13 @@ def test_copies_of_an_attached_model_are_refused(
     inp = ov.inputs(2, seed=2)
     want, _ = ov.predict(model, heads, "l1", False, **inp)
     handle = openvla_oft.attach(model, gate=pruned_gate(), ratio=0.5)
-    with pytest.raises(
-        adp.InvalidValueError,
-        match=r"deepcopy: adp is attached to this OpenVLAForActionPrediction .* detach first",
-    ):
-        copy.deepcopy(model)
+    for copier, what in ((copy.deepcopy, "deepcopy"), (copy.copy, "copy")):
+        # A shallow copy too: it would share the patches, bound to the original model.
+        with pytest.raises(
+            adp.InvalidValueError,
+            match=rf"^{what}: adp is attached to this OpenVLAForActionPrediction .* detach first",
+        ):
+            copier(model)
     assert handle.attached
     handle.detach()
     twin = copy.deepcopy(model)  # detached: copies as any model does
