@@ -223,8 +223,8 @@ impl ModelCost {
     ///   128), sequence BOS + 512 vision (two views of 256) + 1 proprio + 35 text + 56
     ///   action placeholders + 1 stop = 606 tokens.
     /// - `smolvla`: SmolVLM2-500M's text model cut to its first 16 layers (`D = 960`,
-    ///   `M = 2560`, 15 heads of 64 over 5 key heads), prefix 2 cameras × 64 image tokens
-    ///   + 48 language tokens + 1 state token = 177; expert 16 layers (8 of them
+    ///   `M = 2560`, 15 heads of 64 over 5 key heads), prefix 2 cameras × 64 image
+    ///   tokens + 48 language tokens + 1 state token = 177; expert 16 layers (8 of them
     ///   cross-attention) 720 wide (`M_e = 2048`, 15 heads of 64 over 5), 50 action
     ///   tokens, 10 steps.
     /// - `pi0`: PaliGemma's Gemma-2B (`H = 18`, `D = 2048`, `M = 16384`, 8 heads of 256

@@ -41,6 +41,13 @@ use crate::motion::{Distance, Motion, WindowMotion, norm3};
 use crate::rule::RuleState;
 use crate::{Error, Result};
 
+mod restore;
+
+/// The largest window number a gate holds (`i64::MAX`, so that window numbers fit the
+/// signed 64-bit columns of tables and arrays): a restored state beyond it is refused.
+/// No episode reaches it (2⁶³ windows at 1 kHz last 292 million years).
+pub const MAX_WINDOW: u64 = i64::MAX as u64;
+
 /// The most poses an open observed window holds (see [`Gate::observe`]): beyond it the
 /// window is invalid and memory stays bounded when `close_window` is never called.
 pub const MAX_WINDOW_POSES: usize = 1 << 16;
@@ -130,58 +137,6 @@ impl Gate {
         }
     }
 
-    /// Checks that a restored (deserialised) gate is one this type could have reached:
-    /// a valid config, a rule state of that config's rule, a window number ≥ 1, a pruned
-    /// streak that matches the state and the reset limit, a history within its limit, a
-    /// finite pose, an open window no larger than [`MAX_WINDOW_POSES`].
-    ///
-    /// # Errors
-    /// [`Error::Value`] (`state`) naming the inconsistency; [`Error::Config`] for a bad
-    /// config.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |message: String| {
-            Err(Error::Value {
-                name: "state",
-                message,
-            })
-        };
-        self.config.validate()?;
-        self.rule
-            .check(&self.config.rule(), self.config.initial_state)?;
-        if self.kinematics != self.config.kinematics() || self.motion != self.config.motion() {
-            return bad("the kinematics or motion measure is not the config's".into());
-        }
-        if self.window == 0 {
-            return bad("window numbers start at 1".into());
-        }
-        let streak_ok = match self.state {
-            State::Full => self.streak == 0,
-            State::Pruned => {
-                self.streak >= 1
-                    && u64::from(self.streak) <= self.window
-                    && (!self.config.reset || self.streak <= self.config.reset_limit.max(1))
-            }
-        };
-        if !streak_ok {
-            return bad(format!(
-                "a pruned streak of {} does not fit state {} in window {}",
-                self.streak, self.state, self.window
-            ));
-        }
-        if self.history.len() > self.history_limit
-            || self.history.iter().any(|d| d.window > self.window)
-        {
-            return bad("the history holds more, or later, decisions than it can".into());
-        }
-        if !self.pose.is_finite() {
-            return bad("the commanded pose is not finite".into());
-        }
-        if !self.open.is_consistent() || self.open.points() > MAX_WINDOW_POSES {
-            return bad("the open observed window is inconsistent".into());
-        }
-        Ok(())
-    }
-
     /// The configuration.
     pub fn config(&self) -> &GateConfig {
         &self.config
@@ -244,15 +199,16 @@ impl Gate {
 
     /// Commanded mode from a known start pose (for example the measured one).
     ///
-    /// A start pose holding NaN or ±Inf makes the window invalid (full, `invalid_input`,
-    /// SPEC §4) and leaves the tracked pose as it was; bad shapes are errors as for
-    /// [`Gate::step`].
+    /// A start pose that is not a rigid transform (NaN or ±Inf, or a rotation part that is
+    /// not a rotation matrix, such as all zeros) makes the window invalid (full,
+    /// `invalid_input`, SPEC §4) and leaves the tracked pose as it was; bad shapes are
+    /// errors as for [`Gate::step`].
     pub fn step_from<T: Copy + Into<f64>>(
         &mut self,
         chunk: &[T],
         start: &Pose,
     ) -> Result<Decision> {
-        if start.is_finite() {
+        if start.is_rigid() {
             let before = self.pose;
             self.pose = *start;
             let decision = self.step(chunk);
@@ -409,13 +365,15 @@ impl Gate {
     }
 
     /// Decides the next window from a δ computed elsewhere (`None`: invalid input). The
-    /// δ must be what this gate's motion measure would give; NaN counts as invalid.
+    /// δ must be what this gate's motion measure would give: a distance, so NaN, ±Inf
+    /// and negative numbers count as invalid input (SPEC §4's fail-safe).
     pub fn decide(&mut self, delta: Option<f64>) -> Decision {
-        self.finish(delta.filter(|d| d.is_finite()))
+        self.finish(delta.filter(|d| d.is_finite() && *d >= 0.0))
     }
 
     fn finish(&mut self, delta: Option<f64>) -> Decision {
-        let next = self.window + 1;
+        // Never wraps: `validate` keeps restored windows at or below MAX_WINDOW.
+        let next = self.window.saturating_add(1);
         let (mut state, mut reason, thresholds, raw) = match delta {
             None => (
                 State::Full,

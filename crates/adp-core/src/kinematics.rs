@@ -220,9 +220,13 @@ impl Pose {
         }
     }
 
-    /// A pose from a position and a unit quaternion `[x, y, z, w]` (normalised here).
+    /// A pose from a position and a quaternion `[x, y, z, w]`, normalised here: any
+    /// finite, non-zero quaternion gives a rotation matrix, `1e300` or `1e-300` components
+    /// included (they are scaled by the largest before the norm is taken, which would
+    /// overflow to ∞ or underflow to 0).
     pub fn from_quaternion(position: [f64; 3], quaternion_xyzw: [f64; 4]) -> Self {
-        let [x, y, z, w] = quaternion_xyzw;
+        let largest = quaternion_xyzw.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        let [x, y, z, w] = quaternion_xyzw.map(|v| v / largest);
         let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
         Pose {
             position: Vector3::from(position),
@@ -234,6 +238,32 @@ impl Pose {
     pub fn is_finite(&self) -> bool {
         self.position.iter().all(|v| v.is_finite()) && self.rotation.iter().all(|v| v.is_finite())
     }
+
+    /// Whether this is a rigid transform: finite, and `rotation` a rotation matrix
+    /// (see [`is_rotation`]). An all-zero matrix, a scaling or a reflection is not.
+    pub fn is_rigid(&self) -> bool {
+        self.is_finite() && is_rotation(&self.rotation)
+    }
+}
+
+/// How far from orthonormal (`RᵀR = I`, `det R = 1`) a composed rotation may drift: a
+/// product of 10⁹ rotation matrices in f64 stays within about 10⁻⁷.
+pub const ROTATION_TOLERANCE: f64 = 1e-6;
+
+/// Whether `r` is a rotation matrix: finite, `max |RᵀR − I| ≤ ROTATION_TOLERANCE` and
+/// `|det R − 1| ≤ ROTATION_TOLERANCE`.
+///
+/// ```
+/// use adp_core::kinematics::{elementary, is_rotation};
+/// use nalgebra::Matrix3;
+/// assert!(is_rotation(&elementary(2, 0.3)));
+/// assert!(!is_rotation(&Matrix3::zeros()));
+/// assert!(!is_rotation(&Matrix3::from_diagonal_element(-1.0))); // a reflection
+/// ```
+pub fn is_rotation(r: &Matrix3<f64>) -> bool {
+    r.iter().all(|v| v.is_finite())
+        && (r.transpose() * r - Matrix3::identity()).amax() <= ROTATION_TOLERANCE
+        && (r.determinant() - 1.0).abs() <= ROTATION_TOLERANCE
 }
 
 impl Default for Pose {

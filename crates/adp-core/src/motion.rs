@@ -217,22 +217,38 @@ impl WindowMotion {
     }
 
     /// Whether a restored (deserialised) window is consistent: one step length per pair
-    /// of points, a first and a last point exactly when there are points, all finite.
-    pub fn is_consistent(&self) -> bool {
-        let finite = |p: &Option<([f64; 3], Option<Matrix3<f64>>)>| {
+    /// of points, a first and a last point exactly when there are points, finite
+    /// positions; with `orientation` (the distance needs one) every point holds a
+    /// rotation matrix and every step its angle in `[0, π]`, without it none does.
+    pub fn is_consistent(&self, orientation: bool) -> bool {
+        let point_ok = |p: &Option<([f64; 3], Option<Matrix3<f64>>)>| {
             p.as_ref().is_none_or(|(p, r)| {
                 p.iter().all(|v| v.is_finite())
-                    && r.as_ref().is_none_or(|r| r.iter().all(|v| v.is_finite()))
+                    && match r {
+                        Some(r) => orientation && crate::kinematics::is_rotation(r),
+                        None => !orientation,
+                    }
             })
         };
         let ends = match self.points {
             0 => self.first.is_none() && self.last.is_none(),
             _ => self.first.is_some() && self.last.is_some(),
         };
-        ends && finite(&self.first)
-            && finite(&self.last)
-            && self.steps.len() == self.points.saturating_sub(1)
-            && self.angle_steps.len() <= self.steps.len()
+        let steps = self.points.saturating_sub(1);
+        let angles_ok = if orientation {
+            self.angle_steps.len() == steps
+                && self
+                    .angle_steps
+                    .iter()
+                    .all(|a| (0.0..=std::f64::consts::PI).contains(a))
+        } else {
+            self.angle_steps.is_empty()
+        };
+        ends && point_ok(&self.first)
+            && point_ok(&self.last)
+            && self.steps.len() == steps
+            && angles_ok
+            && self.missing_orientation == (!orientation && self.points > 0)
             && self.steps.iter().all(|s| *s >= 0.0) // NaN fails; an overflowed +Inf step is reachable
     }
 

@@ -41,7 +41,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 use strum::{Display, EnumDiscriminants, IntoStaticStr, VariantArray};
 
-use crate::decision::{Reason, State, Thresholds};
+use crate::decision::{Decision, Reason, State, Thresholds};
 use crate::{Error, Result};
 
 /// The largest extrema window τ accepted (the history is held in memory).
@@ -333,8 +333,15 @@ impl RuleState {
     }
 
     /// The state a restored (deserialised) rule must be consistent with: `rule` with
-    /// initial state `initial`, a history no longer than the rule keeps, counts that
-    /// cover it.
+    /// initial state `initial`, and every field one that [`RuleState::answer`] could
+    /// have left: `count` deltas answered (`answers == count`), `Σ δ` a non-negative sum
+    /// (0 before any δ; `+∞` once it overflowed) at least as large as each kept δ, an
+    /// EMA exactly when the `ema` rule has seen a δ (finite, ≥ 0), the newest
+    /// `min(count, capacity)` deltas kept (finite, ≥ 0), and the random baseline's
+    /// generator `count` draws from its seed.
+    ///
+    /// # Errors
+    /// [`Error::Value`] (`state`) naming the first inconsistent field.
     pub fn check(&self, rule: &Rule, initial: State) -> Result<()> {
         let bad = |message: String| {
             Err(Error::Value {
@@ -354,9 +361,10 @@ impl RuleState {
                 self.capacity
             ));
         }
-        if self.count < self.recent.len() as u64 {
+        let kept = usize::try_from(self.count).map_or(self.capacity, |n| n.min(self.capacity));
+        if self.recent.len() != kept {
             return bad(format!(
-                "{} deltas seen but {} kept",
+                "{} deltas seen, so {kept} kept, but the state holds {}",
                 self.count,
                 self.recent.len()
             ));
@@ -364,7 +372,84 @@ impl RuleState {
         if self.recent.iter().any(|d| !(d.is_finite() && *d >= 0.0)) {
             return bad("a kept delta is not a finite non-negative number".into());
         }
+        if self.answers != self.count {
+            return bad(format!(
+                "{} answers given for {} deltas seen",
+                self.answers, self.count
+            ));
+        }
+        // Σδ over finite non-negative deltas: never NaN or negative, 0 before the first,
+        // and (float addition of non-negative numbers being monotonic) at least each δ.
+        let sum_ok = !self.sum.is_nan()
+            && self.sum >= 0.0
+            && (self.count > 0 || self.sum == 0.0)
+            && self.recent.iter().all(|&d| self.sum >= d);
+        if !sum_ok {
+            return bad(format!(
+                "a sum of deltas of {} does not fit {} deltas seen",
+                self.sum, self.count
+            ));
+        }
+        // An EMA is a weighted mean of the deltas: within rounding of their largest, so
+        // never above their sum.
+        let ema_ok = match (self.rule, self.ema) {
+            (Rule::Ema { .. }, Some(m)) => {
+                self.count > 0 && m.is_finite() && m >= 0.0 && m <= self.sum * (1.0 + 1e-12)
+            }
+            (Rule::Ema { .. }, None) => self.count == 0,
+            (_, ema) => ema.is_none(),
+        };
+        if !ema_ok {
+            return bad(format!(
+                "an EMA of {} does not fit the {} after {} deltas",
+                self.ema
+                    .map_or_else(|| "none".to_string(), |m| m.to_string()),
+                self.rule.name(),
+                self.count
+            ));
+        }
+        let rng = match self.rule {
+            Rule::Random { seed, .. } => seed.wrapping_add(SPLITMIX_STEP.wrapping_mul(self.count)),
+            _ => 0,
+        };
+        if self.rng != rng {
+            return bad(
+                "the random baseline's generator is not its seed's after the draws made".into(),
+            );
+        }
         Ok(())
+    }
+
+    /// Whether the valid decisions `newest_first` (the newest decision a gate made from
+    /// a δ first, then older ones) agree with this state: their deltas are the kept ones
+    /// (extrema), and the newest one's threshold is what the state holds (`Σδ / count`
+    /// for the mean, the EMA, the extrema of the kept deltas before it).
+    pub(crate) fn agrees_with<'a>(
+        &self,
+        mut newest_first: impl Iterator<Item = &'a Decision>,
+    ) -> bool {
+        let Some(newest) = newest_first.next() else {
+            return true;
+        };
+        let same = |a: Option<f64>, b: Option<f64>| a.map(f64::to_bits) == b.map(f64::to_bits);
+        let t = &newest.thresholds;
+        match self.rule {
+            Rule::Mean => t.mean.is_none() || same(t.mean, Some(self.sum / self.count as f64)),
+            Rule::Ema { .. } => t.ema.is_none() || same(t.ema, self.ema),
+            Rule::Extrema { .. } => {
+                let kept_match = std::iter::once(newest)
+                    .chain(newest_first)
+                    .zip(self.recent.iter().rev())
+                    .all(|(d, &k)| same(d.delta, Some(k)));
+                let before = self.recent.iter().take(self.recent.len().saturating_sub(1));
+                let (max, min) = before.fold((f64::NEG_INFINITY, f64::INFINITY), |(hi, lo), &d| {
+                    (hi.max(d), lo.min(d))
+                });
+                kept_match
+                    && (t.max.is_none() || (same(t.max, Some(max)) && same(t.min, Some(min))))
+            }
+            Rule::Always | Rule::Never | Rule::Periodic { .. } | Rule::Random { .. } => true,
+        }
     }
 
     /// Number of valid deltas seen.
@@ -498,9 +583,12 @@ fn baseline(raw: State) -> Answer {
     }
 }
 
+/// SplitMix64's increment: the generator's state after `n` draws is `seed + n·step`.
+const SPLITMIX_STEP: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// SplitMix64: a small, well-mixed, reproducible generator.
 fn splitmix64(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    *state = state.wrapping_add(SPLITMIX_STEP);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);

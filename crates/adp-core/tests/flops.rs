@@ -1,5 +1,6 @@
 //! The cost model (SPEC §7) against the paper's published FLOPs ratios and against
 //! figures worked out by hand.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::flops::{ExpertCost, ModelCost, PRESET_NAMES, Scoring, SequenceLayout};
 use adp_core::score::Heads;
