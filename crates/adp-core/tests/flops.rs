@@ -1,6 +1,5 @@
 //! The cost model (SPEC §7) against the paper's published FLOPs ratios and against
 //! figures worked out by hand.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers unwrap fixed inputs
 
 use adp_core::flops::{ExpertCost, ModelCost, PRESET_NAMES, Scoring, SequenceLayout};
 use adp_core::score::Heads;
@@ -162,7 +161,7 @@ fn tiny_vla() -> ModelCost {
                        "heads": {"heads": 2, "kv_heads": 1, "head_dim": 4},
                        "prefix_kv": 4, "tokens": 2, "steps": 2}}"#,
     )
-    .unwrap()
+    .expect("the tiny VLA's description parses")
 }
 
 #[test]
