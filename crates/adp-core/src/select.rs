@@ -218,6 +218,10 @@ pub fn keep_count(ratio: f64, len: usize, rounding: Rounding) -> Result<usize> {
             message: "no vision tokens to select from".into(),
         });
     }
+    if ratio == 1.0 {
+        // ρ = 1 keeps every token at every size (`len as f64` rounds above 2⁵³).
+        return Ok(len);
+    }
     let product = ratio * len as f64;
     let k = match rounding {
         Rounding::Official => (product.round_ties_even() as usize).max(1),
@@ -279,10 +283,14 @@ pub fn view_quotas(
             repair(&mut quotas, k, &shares)?;
             quotas
         }
-        Rounding::Paper => shares
-            .iter()
-            .map(|&p| (p * k as f64).floor() as usize)
-            .collect(),
+        Rounding::Paper => {
+            let mut quotas: Vec<usize> = shares
+                .iter()
+                .map(|&p| (p * k as f64).floor() as usize)
+                .collect();
+            cap(&mut quotas, k, &shares);
+            quotas
+        }
     };
     for (q, &n) in quotas.iter_mut().zip(views) {
         *q = (*q).min(n);
@@ -325,6 +333,26 @@ fn shares(views: usize, split: Option<&[f64]>) -> Result<Vec<f64>> {
         });
     }
     Ok(weights.iter().map(|&w| w / total).collect())
+}
+
+/// Floors of `p_c·k` never sum above `k` in exact arithmetic, but in floats they can
+/// once `k` nears 2⁵³ (`k as f64` rounds up, and so may each product): the excess is
+/// taken back one token at a time from the views in descending weight, so that
+/// `Σ k_c ≤ k` at every `k`. Below 2⁵² nothing changes.
+fn cap(quotas: &mut [usize], k: usize, shares: &[f64]) {
+    let mut order: Vec<usize> = (0..shares.len()).collect();
+    order.sort_by(|&a, &b| shares[b].total_cmp(&shares[a]));
+    let mut sum: u128 = quotas.iter().map(|&q| q as u128).sum();
+    let k = k as u128;
+    let mut step = 0;
+    while sum > k {
+        let c = order[step % order.len()];
+        step += 1;
+        if quotas[c] > 0 {
+            quotas[c] -= 1;
+            sum -= 1;
+        }
+    }
 }
 
 /// The reference's repair loop, bounded: one full pass over the views without a change
