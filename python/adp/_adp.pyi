@@ -167,6 +167,7 @@ class EpisodeLogger:
         gate: Optional[Gate] = None,
         metadata: Optional[dict[str, Any]] = None,
         compression: Literal["lz4", "zstd", "none"] = "lz4",
+        overwrite: bool = False,
     ) -> EpisodeLogger: ...
     @property
     def path(self) -> str: ...

@@ -12,7 +12,17 @@ catches ``ValueError`` or ``TypeError`` keeps working:
   an unknown key or value.
 - :class:`InputTypeError` (``TypeError``): an argument is not of a kind adp can read
   (not numeric, not a path or a dict, ...).
-- :class:`LogError` (``OSError``): writing an MCAP log failed.
+- :class:`LogError` (``OSError``): writing an MCAP log failed. When the operating
+  system said why, ``errno`` (``errno.ENOSPC`` for a full disk, ``errno.EEXIST`` for an
+  existing file given to ``EpisodeLogger`` without ``overwrite=True``), ``strerror`` and
+  ``filename`` (the path) are set as for ``OSError``; an ``EpisodeLogger`` error also
+  has ``window``, the window whose record was not written (``None`` before the first
+  chunk).
+
+An argument of the wrong kind (``omega="x"``, ``label=b"x"``) is an
+:class:`InputTypeError`, a value out of range (``omega=-1``, ``omega=2**64``) or a
+string that is not valid Unicode (a lone surrogate) an :class:`InvalidValueError`; both
+name the argument.
 
 A NaN or infinite *action* or *position* is never an error: the gate turns it into a
 full-vision decision with reason ``invalid_input``.

@@ -432,10 +432,18 @@ def test_logger_entry_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
         adp.EpisodeLogger(path, **kwargs).close()
 
     logger_calls: list[Call] = [
-        ((tmp_path / "a.mcap",), {"gate": None, "metadata": None, "compression": "lz4"}),
+        (
+            (tmp_path / "a.mcap",),
+            {"gate": None, "metadata": None, "compression": "lz4", "overwrite": True},
+        ),
         (
             (tmp_path / "b.mcap",),
-            {"gate": adp.Gate(), "metadata": {"task": "x"}, "compression": "none"},
+            {
+                "gate": adp.Gate(),
+                "metadata": {"task": "x"},
+                "compression": "none",
+                "overwrite": True,
+            },
         ),
     ]
     tally = Tally.new("EpisodeLogger", rng)

@@ -56,15 +56,17 @@ def test_a_second_logger_on_an_open_file_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "ep.mcap"
     first = adp.EpisodeLogger(path)
     first.chunk(CHUNK)
-    with pytest.raises(adp.LogError, match="another"):
+    with pytest.raises(adp.LogError, match="exists"):
         adp.EpisodeLogger(path)
+    with pytest.raises(adp.LogError, match="another"):
+        adp.EpisodeLogger(path, overwrite=True)
     first.pose([0.0, 0.0, 0.0])
     first.close()
     with path.open("rb") as f:
         messages = list(mcap.make_reader(f).iter_messages())
     assert len(messages) == 2, "the first logger's file is whole"
-    # Once closed, the file may be written again.
-    with adp.EpisodeLogger(path) as again:
+    # Once closed, the file may be written again, when asked to.
+    with adp.EpisodeLogger(path, overwrite=True) as again:
         again.chunk(CHUNK)
 
 

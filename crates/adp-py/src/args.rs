@@ -74,15 +74,38 @@ pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
     })
 }
 
-/// A string argument.
+/// A string argument: a `str` that is valid Unicode (a lone surrogate such as `"\ud800"`
+/// has no UTF-8 form: an [`errors::InvalidValueError`] naming the argument, not
+/// Python's `UnicodeEncodeError`).
 pub fn text(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<String> {
     match obj.cast::<PyString>() {
-        Ok(s) => Ok(s.to_cow()?.into_owned()),
+        Ok(s) => unicode(s, name),
         Err(_) => Err(errors::input_type(
             name,
             format!("expected a str, got {}", convert::type_name(obj)),
         )),
     }
+}
+
+/// The UTF-8 text of a Python `str`, or an [`errors::InvalidValueError`] naming `name`
+/// when it holds a lone surrogate.
+pub fn unicode(s: &Bound<'_, PyString>, name: &str) -> PyResult<String> {
+    s.to_cow().map(std::borrow::Cow::into_owned).map_err(|_| {
+        errors::value(
+            name,
+            "is not valid Unicode (it holds a lone surrogate such as '\\ud800')",
+        )
+    })
+}
+
+/// A bool argument (`True`/`False`, `numpy.bool_`).
+pub fn boolean(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
+    obj.extract::<bool>().map_err(|_| {
+        errors::input_type(
+            name,
+            format!("expected a bool, got {}", convert::type_name(obj)),
+        )
+    })
 }
 
 /// Defines `fn $f(obj) -> PyResult<T>` reading argument `$name` with a function above,
@@ -157,15 +180,31 @@ reader!(scoring: String = "scoring");
 reader!(name: String = "name");
 reader!(length: usize = "length");
 reader!(k: usize = "k");
+reader!(mode: Option<String> = "mode");
+reader!(omega: Option<u64> = "omega");
+reader!(actions_topic: Option<String> = "actions_topic");
+reader!(pose_topic: Option<String> = "pose_topic");
+reader!(decision_topic: Option<String> = "decision_topic");
+reader!(model: String = "model");
+reader!(replay_ratio: Option<f64> = "ratio");
+reader!(tolerance: f64 = "tolerance");
+reader!(label: Option<String> = "label");
+reader!(path_text: String = "path");
+reader!(error_text: String = "error");
+
+/// `no_audit`: a bool.
+pub fn no_audit(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    boolean(obj, "no_audit")
+}
+
+/// `overwrite`: a bool.
+pub fn overwrite(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    boolean(obj, "overwrite")
+}
 
 /// `batch_mean`: a bool (or anything with a truth value NumPy gives, `numpy.bool_`).
 pub fn batch_mean(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
-    obj.extract::<bool>().map_err(|_| {
-        errors::input_type(
-            "batch_mean",
-            format!("expected a bool, got {}", convert::type_name(obj)),
-        )
-    })
+    boolean(obj, "batch_mean")
 }
 
 /// `views` of `view_quotas`: a sequence of view sizes.

@@ -245,7 +245,7 @@ fn to_json(obj: &Bound<'_, PyAny>, name: &str, depth: usize) -> PyResult<Value> 
         return float_json(f.value(), name);
     }
     if let Ok(s) = obj.cast::<PyString>() {
-        return Ok(Value::String(s.to_cow()?.into_owned()));
+        return crate::args::unicode(s, name).map(Value::String);
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
         if depth >= MAX_DEPTH {

@@ -114,7 +114,7 @@ impl PyGate {
         let mut gate = core(GateConfig::preset(&preset))?;
         if let Some(overrides) = overrides {
             for (key, value) in overrides.iter() {
-                let key: String = key.extract()?;
+                let key = args::text(&key, "overrides")?;
                 let value = convert::py_to_json(&value, &key)?;
                 core(gate.set(&key, value))?;
             }

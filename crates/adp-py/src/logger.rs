@@ -23,6 +23,8 @@ struct Open {
     last_ns: Option<u64>,
     /// Whether ω has been recorded in the metadata.
     omega_written: bool,
+    /// The last chunk number (window) written, 0 before the first.
+    window: u64,
 }
 
 /// Writes one episode to an MCAP file in the project's log format (schemas
@@ -30,10 +32,19 @@ struct Open {
 /// `adp.GateDecision` on `/adp/decision`, JSON messages, an `adp` metadata record): the
 /// files `adp-cli replay` reads, and that the `mcap` Python library and Foxglove open.
 ///
-/// `EpisodeLogger(path, *, gate=None, metadata=None, compression="lz4")`: `gate`
-/// records the gate's configuration (metadata `config`, JSON); `metadata` adds string
-/// entries. Use it as a context manager, or call `close()`: the summary is written
+/// `EpisodeLogger(path, *, gate=None, metadata=None, compression="lz4", overwrite=False)`:
+/// `gate` records the gate's configuration (metadata `config`, JSON); `metadata` adds
+/// string entries. Use it as a context manager, or call `close()`: the summary is written
 /// then. `flush()` makes everything written so far survive a crash.
+///
+/// An existing file is refused (`LogError`, `errno` `EEXIST`) unless `overwrite=True`:
+/// a finished episode is never truncated by mistake. The path must be a regular file (or
+/// a character device such as `/dev/null`); a named pipe or socket is refused at once,
+/// never waited on. A write that fails (a full disk, `ENOSPC`) raises `LogError` with
+/// `errno`, `filename` (the path) and `window`, the window whose record was not written
+/// (the chunk's number, the decision's window, or for a pose, `flush()` and `close()`
+/// the last chunk number written; `None` before the first chunk): what `flush()` wrote
+/// before stays readable.
 ///
 /// Every write takes an optional `time_ns` (log time, nanoseconds, one clock for the
 /// whole episode); without it the logger uses the wall clock, nudged so that log times
@@ -80,6 +91,12 @@ impl PyEpisodeLogger {
             .unwrap_or_else(|p| p.into_inner())
     }
 
+    /// A failed write of `what`, a record of `window` (0: before the first chunk), as the
+    /// exception to raise (see [`written`]).
+    fn written(&self, what: &str, window: u64, e: adp_log::Error) -> PyErr {
+        written(&self.path, what, Some(window).filter(|&w| w > 0), e)
+    }
+
     /// Runs `f` on the open writer with the log time to use.
     fn with_open<T>(
         &self,
@@ -107,22 +124,101 @@ impl PyEpisodeLogger {
     }
 }
 
-/// Opens `path` for writing, exclusively: the lock is taken before the file is
-/// truncated, so a second logger on an open log refuses without damaging it.
-fn open_exclusive(path: &Path) -> adp_log::Result<File> {
-    let open_error = |source: std::io::Error| adp_log::Error::Open {
-        // The path as given, cut short: an error never echoes a whole value.
-        path: PathBuf::from(adp_core::error::brief(&path.to_string_lossy())),
-        source,
+/// The path as given, cut short: an error never echoes a whole value.
+fn shown_path(path: &Path) -> String {
+    adp_core::error::brief(&path.to_string_lossy())
+}
+
+/// The first I/O error in `e`'s chain of causes.
+fn io_cause<'a>(e: &'a (dyn std::error::Error + 'static)) -> Option<&'a std::io::Error> {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        if let Some(io) = c.downcast_ref::<std::io::Error>() {
+            return Some(io);
+        }
+        cause = c.source();
+    }
+    None
+}
+
+/// `adp.LogError(errno, message, path)` (so that `errno`, `strerror` and `filename` are
+/// set, as for Python's own `OSError`) with `window` set; without an OS error code, a
+/// plain `LogError(message)` with `errno` `None`.
+fn log_error(path: &Path, message: String, errno: Option<i32>, window: Option<u64>) -> PyErr {
+    let shown = shown_path(path);
+    let err = match errno {
+        Some(code) => errors::LogError::new_err((code, message, shown)),
+        None => errors::LogError::new_err(format!("{shown}: {message}")),
     };
-    let file = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(path)
-        .map_err(open_error)?;
-    lock_exclusive(&file).map_err(open_error)?;
-    file.set_len(0).map_err(open_error)?;
+    Python::attach(|py| {
+        // Setting an attribute of a fresh exception cannot fail but for memory.
+        let _ = err.value(py).setattr("window", window);
+    });
+    err
+}
+
+/// Opens `path` for writing, exclusively: refused when it exists (unless `overwrite`),
+/// opened without blocking (a named pipe with no reader fails at once instead of
+/// waiting for one), refused when it is not a regular file or a character device, and
+/// locked before it is truncated, so a second logger on an open log refuses without
+/// damaging it.
+fn open_exclusive(path: &Path, overwrite: bool) -> PyResult<File> {
+    let failed = |e: &std::io::Error, what: &str| {
+        log_error(path, format!("{what}: {e}"), e.raw_os_error(), None)
+    };
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true);
+    if overwrite {
+        options.create(true).truncate(false);
+    } else {
+        options.create_new(true);
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(rustix::fs::OFlags::NONBLOCK.bits() as i32);
+    }
+    let file = options.open(path).map_err(|e| match e.raw_os_error() {
+        Some(code) if code == rustix::io::Errno::EXIST.raw_os_error() => failed(
+            &e,
+            "cannot create the log: the file exists (pass overwrite=True to replace it)",
+        ),
+        Some(code) if code == rustix::io::Errno::NXIO.raw_os_error() => failed(
+            &e,
+            "cannot open the log: a named pipe with no reader (EpisodeLogger writes regular files)",
+        ),
+        _ => failed(&e, "cannot open the log"),
+    })?;
+    let kind = file
+        .metadata()
+        .map_err(|e| failed(&e, "cannot stat the log"))?;
+    #[cfg(unix)]
+    let device = {
+        use std::os::unix::fs::FileTypeExt;
+        kind.file_type().is_char_device()
+    };
+    #[cfg(not(unix))]
+    let device = false;
+    if !kind.is_file() && !device {
+        return Err(log_error(
+            path,
+            "cannot open the log: not a regular file (a named pipe, socket or directory)".into(),
+            None,
+            None,
+        ));
+    }
+    #[cfg(unix)]
+    {
+        let flags =
+            rustix::fs::fcntl_getfl(&file).map_err(|e| failed(&e.into(), "cannot open the log"))?;
+        rustix::fs::fcntl_setfl(&file, flags - rustix::fs::OFlags::NONBLOCK)
+            .map_err(|e| failed(&e.into(), "cannot open the log"))?;
+    }
+    lock_exclusive(&file).map_err(|e| failed(&e, "cannot open the log"))?;
+    if kind.is_file() {
+        file.set_len(0)
+            .map_err(|e| failed(&e, "cannot truncate the log"))?;
+    }
     Ok(file)
 }
 
@@ -146,6 +242,51 @@ fn lock_exclusive(_file: &File) -> std::io::Result<()> {
     Ok(())
 }
 
+/// A failed write of `what` into `path`: an invalid argument as adp's
+/// `InvalidValueError` (nothing was written), an I/O failure as `LogError` with its
+/// `errno`, the path and `window` (see [`log_error`]).
+fn written(path: &Path, what: &str, window: Option<u64>, e: adp_log::Error) -> PyErr {
+    if let adp_log::Error::Invalid { .. } = e {
+        return log::<()>(Err(e))
+            .err()
+            .unwrap_or_else(|| errors::value("log", what));
+    }
+    let errno = io_cause(&e).and_then(std::io::Error::raw_os_error);
+    let mut message = format!("writing {what} failed");
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(&e);
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !message.contains(&text) {
+            message.push_str(&format!(": {text}"));
+        }
+        cause = c.source();
+    }
+    if let Some(w) = window {
+        message.push_str(&format!(
+            " (window {w} is not written; what flush() wrote before is kept)"
+        ));
+    }
+    log_error(path, message, errno, window)
+}
+
+/// A metadata entry: a `str` key and a value, `str` or anything `str()` gives text of.
+fn entry(k: &Bound<'_, PyAny>, v: &Bound<'_, PyAny>, name: &str) -> PyResult<(String, String)> {
+    let key = match k.cast::<pyo3::types::PyString>() {
+        Ok(s) => args::unicode(s, name)?,
+        Err(_) => return Err(errors::input_type(name, "keys must be strings")),
+    };
+    let value = match v.cast::<pyo3::types::PyString>() {
+        Ok(s) => args::unicode(s, name)?,
+        Err(_) => {
+            let text = v
+                .str()
+                .map_err(|_| errors::input_type(name, "a value has no str()"))?;
+            args::unicode(&text, name)?
+        }
+    };
+    Ok((key, value))
+}
+
 fn compression(s: &str) -> PyResult<ChunkCompression> {
     match s {
         "lz4" => Ok(ChunkCompression::Lz4),
@@ -165,8 +306,11 @@ fn compression(s: &str) -> PyResult<ChunkCompression> {
 impl PyEpisodeLogger {
     #[new]
     #[pyo3(
-        signature = (path, *, gate = None, metadata = None, compression = String::from("lz4")),
-        text_signature = "(path, *, gate=None, metadata=None, compression='lz4')"
+        signature = (
+            path, *, gate = None, metadata = None, compression = String::from("lz4"),
+            overwrite = false,
+        ),
+        text_signature = "(path, *, gate=None, metadata=None, compression='lz4', overwrite=False)"
     )]
     fn new(
         py: Python<'_>,
@@ -174,6 +318,7 @@ impl PyEpisodeLogger {
         gate: Option<&Bound<'_, PyAny>>,
         metadata: Option<&Bound<'_, PyAny>>,
         #[pyo3(from_py_with = args::compression)] compression: String,
+        #[pyo3(from_py_with = args::overwrite)] overwrite: bool,
     ) -> PyResult<Self> {
         let gate = match gate.filter(|g| !g.is_none()) {
             None => None,
@@ -204,29 +349,25 @@ impl PyEpisodeLogger {
         }
         if let Some(entries) = metadata {
             for (k, v) in entries.iter() {
-                let key: String = k
-                    .extract()
-                    .map_err(|_| errors::input_type("metadata", "keys must be strings"))?;
-                let value: String = match v.extract::<String>() {
-                    Ok(s) => s,
-                    Err(_) => v.str()?.to_cow()?.into_owned(),
-                };
+                let (key, value) = entry(&k, &v, "metadata")?;
                 meta = meta.with(key, value);
             }
         }
         let target = path.clone();
-        let writer = py.detach(move || -> adp_log::Result<_> {
-            let file = open_exclusive(&target)?;
-            let mut w = EpisodeWriter::with_options(BufWriter::new(file), options)?;
-            w.write_metadata(&meta)?;
+        let writer = py.detach(move || -> PyResult<_> {
+            let file = open_exclusive(&target, overwrite)?;
+            let fail = |e| written(&target, "the header", None, e);
+            let mut w = EpisodeWriter::with_options(BufWriter::new(file), options).map_err(fail)?;
+            w.write_metadata(&meta).map_err(fail)?;
             Ok(w)
-        });
+        })?;
         Ok(PyEpisodeLogger {
             path,
             inner: Mutex::new(Some(Open {
-                writer: log(writer)?,
+                writer,
                 last_ns: None,
                 omega_written: false,
+                window: 0,
             })),
         })
     }
@@ -274,15 +415,24 @@ impl PyEpisodeLogger {
             }
         };
         self.with_open(actions.py(), time_ns, |open, t| {
+            let window = index.unwrap_or(open.window.saturating_add(1));
+            let what = format!("chunk {window}");
+            let fail = |e| self.written(&what, window, e);
             if !open.omega_written {
                 let meta = LogMetadata::new().with(LogMetadata::OMEGA_KEY, rows.len().to_string());
-                log(open.writer.write_metadata(&meta))?;
+                open.writer.write_metadata(&meta).map_err(fail)?;
                 open.omega_written = true;
             }
-            match index {
-                Some(i) => log(open.writer.write_chunk_numbered(t, i, &rows)).map(|()| i),
-                None => log(open.writer.write_chunk(t, &rows)),
-            }
+            let n = match index {
+                Some(i) => open
+                    .writer
+                    .write_chunk_numbered(t, i, &rows)
+                    .map(|()| i)
+                    .map_err(fail)?,
+                None => open.writer.write_chunk(t, &rows).map_err(fail)?,
+            };
+            open.window = n;
+            Ok(n)
         })
     }
 
@@ -301,9 +451,17 @@ impl PyEpisodeLogger {
         let q = orientation
             .map(|q| convert::floats::<4>(q, "orientation", "[x, y, z, w] (quaternion)"))
             .transpose()?;
-        self.with_open(position.py(), time_ns, |open, t| match step {
-            Some(s) => log(open.writer.write_pose_step(t, s, p, q)).map(|()| s),
-            None => log(open.writer.write_pose(t, p, q)),
+        self.with_open(position.py(), time_ns, |open, t| {
+            let window = open.window;
+            let fail = |e| self.written("a pose", window, e);
+            match step {
+                Some(s) => open
+                    .writer
+                    .write_pose_step(t, s, p, q)
+                    .map(|()| s)
+                    .map_err(fail),
+                None => open.writer.write_pose(t, p, q).map_err(fail),
+            }
         })
     }
 
@@ -325,7 +483,11 @@ impl PyEpisodeLogger {
         })?;
         let record = LoggedDecision::from(&d.get().0);
         self.with_open(decision.py(), time_ns, |open, t| {
-            log(open.writer.write_decision(t, &record))
+            let what = format!("the decision for window {}", record.window);
+            let window = record.window;
+            open.writer
+                .write_decision(t, &record)
+                .map_err(|e| self.written(&what, window, e))
         })
     }
 
@@ -339,17 +501,14 @@ impl PyEpisodeLogger {
         })?;
         let mut meta = LogMetadata::new();
         for (k, v) in entries.iter() {
-            let key: String = k
-                .extract()
-                .map_err(|_| errors::input_type("metadata", "keys must be strings"))?;
-            let value = match v.extract::<String>() {
-                Ok(s) => s,
-                Err(_) => v.str()?.to_cow()?.into_owned(),
-            };
+            let (key, value) = entry(&k, &v, "entries")?;
             meta = meta.with(key, value);
         }
         self.with_open(entries.py(), Some(0), |open, _| {
-            log(open.writer.write_metadata(&meta))
+            let window = open.window;
+            open.writer
+                .write_metadata(&meta)
+                .map_err(|e| self.written("metadata", window, e))
         })
     }
 
@@ -360,15 +519,21 @@ impl PyEpisodeLogger {
         let open = guard.as_mut().ok_or_else(|| {
             errors::LogError::new_err(format!("{}: the logger is closed", self.path.display()))
         })?;
+        let window = open.window;
         let writer = &mut open.writer;
-        log(py.detach(|| writer.flush()))
+        py.detach(|| writer.flush())
+            .map_err(|e| self.written("the records since the last flush", window, e))
     }
 
     /// Writes the summary and footer and closes the file. Closing twice does nothing.
     fn close(&self, py: Python<'_>) -> PyResult<()> {
         let open = self.lock(py).take();
         match open {
-            Some(open) => log(py.detach(move || open.writer.finish().map(drop))),
+            Some(open) => {
+                let window = open.window;
+                py.detach(move || open.writer.finish().map(drop))
+                    .map_err(|e| self.written("the summary", window, e))
+            }
             None => Ok(()),
         }
     }

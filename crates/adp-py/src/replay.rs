@@ -24,6 +24,7 @@ use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes, PyDict, PyList, PyString};
 
+use crate::args;
 use crate::convert::{self, type_name};
 use crate::errors::{self, ConfigError, InvalidValueError, LogError};
 use crate::gate::PyDecision;
@@ -66,24 +67,43 @@ impl Observer for Collect {
     }
 }
 
-/// A binary file object's `read`, one piece at a time, under the GIL.
+/// A binary file object's `read`, one piece at a time, under the GIL. A `read(n)` that
+/// returns more than `n` bytes (some wrappers do) loses nothing: the excess is kept and
+/// given out first by the next reads.
 struct PyReader {
     file: Py<PyAny>,
     held: Held,
+    /// Bytes a `read` returned beyond what was asked, not given out yet.
+    excess: Vec<u8>,
+    /// How many of `excess` were given out.
+    taken: usize,
 }
 
 impl Read for PyReader {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.taken < self.excess.len() {
+            let n = copy_into(buf, &self.excess[self.taken..]);
+            self.taken += n;
+            return Ok(n);
+        }
+        let (excess, taken) = (&mut self.excess, &mut self.taken);
         Python::attach(|py| {
             let piece = self
                 .file
                 .bind(py)
                 .call_method1("read", (buf.len(),))
                 .map_err(|e| hold(&self.held, e))?;
+            let mut keep = |bytes: &[u8]| {
+                let n = copy_into(buf, bytes);
+                excess.clear();
+                excess.extend_from_slice(&bytes[n..]);
+                *taken = 0;
+                n
+            };
             let n = if let Ok(b) = piece.cast::<PyBytes>() {
-                copy_into(buf, b.as_bytes())
+                keep(b.as_bytes())
             } else if let Ok(b) = piece.cast::<PyByteArray>() {
-                copy_into(buf, &b.to_vec())
+                keep(&b.to_vec())
             } else if piece.is_none() {
                 return Err(std::io::Error::new(
                     std::io::ErrorKind::WouldBlock,
@@ -121,11 +141,15 @@ fn source_of(
         let label = label.unwrap_or_else(|| "<bytes>".into());
         return Ok((Source::Bytes(b.to_vec().into()), label));
     }
-    if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__")? {
-        let path = py.import("os")?.call_method1("fspath", (obj,))?;
+    if obj.is_instance_of::<PyString>() || obj.hasattr("__fspath__").unwrap_or(false) {
+        let path = py
+            .import("os")?
+            .call_method1("fspath", (obj,))
+            .map_err(|e| errors::input_type("source", format!("os.fspath() failed: {e}")))?;
         let path: PathBuf = path.extract().map_err(|_| {
             errors::input_type("source", "a bytes path is not supported; pass a str path")
         })?;
+        regular_file(&path)?;
         let label = label.unwrap_or_else(|| path.display().to_string());
         return Ok((Source::Path(path), label));
     }
@@ -149,7 +173,10 @@ fn source_of(
             .and_then(|s| s.is_truthy())
             .unwrap_or(false);
         let start: Option<u64> = if seekable {
-            Some(obj.call_method0("tell")?.extract()?)
+            let at = obj
+                .call_method0("tell")
+                .map_err(|e| errors::input_type("source", format!("tell() failed: {e}")))?;
+            Some(crate::args::uint(&at, "source.tell()", u64::MAX)?)
         } else {
             None
         };
@@ -177,6 +204,8 @@ fn source_of(
             let reader = PyReader {
                 file: Python::attach(|py| file.clone_ref(py)),
                 held: Arc::clone(&held),
+                excess: Vec::new(),
+                taken: 0,
             };
             Ok(Box::new(std::io::BufReader::with_capacity(1 << 20, reader)))
         };
@@ -195,6 +224,22 @@ fn source_of(
             type_name(obj)
         ),
     ))
+}
+
+/// Refuses a path that is not a regular file (after links): a named pipe, a device or a
+/// socket would block the replay in `open()` or be read twice. Their bytes can still be
+/// replayed through a file object (`open(path, "rb")`), read once.
+fn regular_file(path: &std::path::Path) -> PyResult<()> {
+    let shown = || adp_core::error::brief(&path.display().to_string());
+    match std::fs::metadata(path) {
+        Ok(m) if !m.is_file() && !m.is_dir() => Err(LogError::new_err(format!(
+            "{}: not a regular file (a named pipe, device or socket); adp.replay reads \
+             regular files, or a stream passed as a file object (open(path, 'rb'))",
+            shown()
+        ))),
+        // A missing file, a folder: the replay's own error says so.
+        _ => Ok(()),
+    }
 }
 
 /// An error of the replay as a Python exception: a config error of `adp_core` anywhere in
@@ -228,18 +273,21 @@ fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
         return Ok(Vec::new());
     };
-    if let Ok(s) = obj.extract::<String>() {
-        return Ok(vec![s]);
+    if obj.is_instance_of::<PyString>() {
+        return Ok(vec![crate::args::text(obj, "field")?]);
     }
     if let Ok(d) = obj.cast::<PyDict>() {
         let mut out = Vec::new();
         for (k, v) in d.iter() {
-            let (k, v): (String, String) = (k.extract()?, v.extract()?);
+            let (k, v) = (
+                crate::args::text(&k, "field")?,
+                crate::args::text(&v, "field")?,
+            );
             out.push(format!("{k}={v}"));
         }
         return Ok(out);
     }
-    obj.extract::<Vec<String>>().map_err(|_| {
+    let wrong = || {
         errors::input_type(
             "field",
             format!(
@@ -247,7 +295,14 @@ fn fields(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
                 type_name(obj)
             ),
         )
-    })
+    };
+    if !(obj.is_instance_of::<PyList>() || obj.is_instance_of::<pyo3::types::PyTuple>()) {
+        return Err(wrong());
+    }
+    obj.try_iter()
+        .map_err(|_| wrong())?
+        .map(|item| crate::args::text(&item?, "field"))
+        .collect()
 }
 
 /// A config read already, and how to name it.
@@ -293,31 +348,31 @@ fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenC
 /// `adp.InvalidValueError` for other bad settings.
 #[pyfunction]
 #[pyo3(signature = (
-    source, *, preset = "official", config = None, mode = None, omega = None,
+    source, *, preset = String::from("official"), config = None, mode = None, omega = None,
     actions_topic = None, pose_topic = None, decision_topic = None, field = None,
-    model = "openvla-oft-7b", ratio = None, tolerance = 1e-9, no_audit = false, label = None,
+    model = String::from("openvla-oft-7b"), ratio = None, tolerance = 1e-9, no_audit = false, label = None,
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn replay(
     py: Python<'_>,
     source: &Bound<'_, PyAny>,
-    preset: &str,
+    #[pyo3(from_py_with = args::preset)] preset: String,
     config: Option<&Bound<'_, PyAny>>,
-    mode: Option<&str>,
-    omega: Option<u64>,
-    actions_topic: Option<String>,
-    pose_topic: Option<String>,
-    decision_topic: Option<String>,
+    #[pyo3(from_py_with = args::mode)] mode: Option<String>,
+    #[pyo3(from_py_with = args::omega)] omega: Option<u64>,
+    #[pyo3(from_py_with = args::actions_topic)] actions_topic: Option<String>,
+    #[pyo3(from_py_with = args::pose_topic)] pose_topic: Option<String>,
+    #[pyo3(from_py_with = args::decision_topic)] decision_topic: Option<String>,
     field: Option<&Bound<'_, PyAny>>,
-    model: &str,
-    ratio: Option<f64>,
-    tolerance: f64,
-    no_audit: bool,
-    label: Option<String>,
+    #[pyo3(from_py_with = args::model)] model: String,
+    #[pyo3(from_py_with = args::replay_ratio)] ratio: Option<f64>,
+    #[pyo3(from_py_with = args::tolerance)] tolerance: f64,
+    #[pyo3(from_py_with = args::no_audit)] no_audit: bool,
+    #[pyo3(from_py_with = args::label)] label: Option<String>,
 ) -> PyResult<PyReplay> {
     let held: Held = Arc::new(Mutex::new(None));
     let (source, label) = source_of(source, label, &held)?;
-    let mode = match mode {
+    let mode = match mode.as_deref() {
         None => None,
         Some(m) => Some(match m {
             "commanded" => Mode::Commanded,
@@ -339,7 +394,7 @@ pub fn replay(
     };
     let args = ReplayArgs {
         files: vec![PathBuf::from(&label)],
-        preset: preset.to_string(),
+        preset,
         config: config_path,
         mode,
         omega,
@@ -354,7 +409,7 @@ pub fn replay(
         csv: false,
         plot: None,
         write: None,
-        model: model.to_string(),
+        model,
         ratio,
         tolerance,
         no_audit,
@@ -606,8 +661,12 @@ impl PyReplay {
 /// The report `adp-cli replay --report` writes for a file it could not replay: the row of
 /// `path` with outcome `failed` and `error`.
 #[pyfunction]
-pub fn failed_report<'py>(py: Python<'py>, path: &str, error: &str) -> PyResult<Bound<'py, PyAny>> {
-    let value = serde_json::to_value(Report::failed(path, error))
+pub fn failed_report<'py>(
+    py: Python<'py>,
+    #[pyo3(from_py_with = args::path_text)] path: String,
+    #[pyo3(from_py_with = args::error_text)] error: String,
+) -> PyResult<Bound<'py, PyAny>> {
+    let value = serde_json::to_value(Report::failed(&path, &error))
         .map_err(|e| errors::value("report", format!("does not serialise: {e}")))?;
     convert::json_to_py(py, &value)
 }
@@ -622,7 +681,16 @@ pub fn task_totals<'py>(
     episodes: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut rows = Vec::new();
-    for (i, item) in episodes.try_iter()?.enumerate() {
+    let items = episodes.try_iter().map_err(|_| {
+        errors::input_type(
+            "episodes",
+            format!(
+                "expected an iterable of report rows (dicts), got {}",
+                type_name(episodes)
+            ),
+        )
+    })?;
+    for (i, item) in items.enumerate() {
         let value = convert::py_to_json(&item?, "episodes")?;
         let row: adp_cli::episode::Episode = serde_json::from_value(value)
             .map_err(|e| errors::value("episodes", format!("row {i}: {e}")))?;
