@@ -107,13 +107,32 @@ def replay_episode(
     """One episode's row: ``adp.replay(source, label=path, **options).report``'s row
     fields, or, when the file cannot be replayed, a row with outcome ``failed`` and the
     reason in ``error`` (as ``adp-cli replay`` reports it for one of several files)."""
+    label = _printable(path)
     try:
-        report = replay(source, label=path, **dict(options or {})).report
+        report = replay(source, label=label, **dict(options or {})).report
     except AdpError as e:
         reason = str(e)
-        prefix = f"{path}: "
-        report = failed_report(path, reason[len(prefix) :] if reason.startswith(prefix) else reason)
-    return {k: report[k] for k in EPISODE_COLUMNS}
+        prefix = f"{label}: "
+        report = failed_report(
+            label, reason[len(prefix) :] if reason.startswith(prefix) else reason
+        )
+    row = {k: report[k] for k in EPISODE_COLUMNS}
+    row["path"] = path
+    return row
+
+
+def _printable(path: str) -> str:
+    """``path`` as valid Unicode: a name that is not UTF-8 (carried by ``os.fsdecode``
+    as lone surrogates) with its bytes as ``\\xNN`` escapes, for the reports made in
+    Rust; rows keep the path as ``os.fsdecode`` gives it."""
+    return os.fsencode(path).decode("utf-8", "backslashreplace")
+
+
+def _failed_row(path: str, error: str) -> dict[str, Any]:
+    row = dict(failed_report(_printable(path), error))
+    row = {k: row[k] for k in EPISODE_COLUMNS}
+    row["path"] = path
+    return row
 
 
 @dataclass(frozen=True)
@@ -135,7 +154,7 @@ class FleetAudit:
         episodes = sorted(
             ({k: r[k] for k in EPISODE_COLUMNS} for r in rows), key=lambda r: r["path"]
         )
-        totals = task_totals(episodes)
+        totals = task_totals([{**r, "path": _printable(str(r["path"]))} for r in episodes])
         return cls(
             episodes,
             list(totals["tasks"]),
@@ -194,19 +213,70 @@ def _path_list(paths: PathsLike) -> list[str]:
     return [os.fspath(p) for p in paths]
 
 
-def _expand_local(paths: list[str], extensions: Sequence[str]) -> list[str]:
-    out: list[str] = []
+def _expand_local(
+    paths: list[str], extensions: Sequence[str]
+) -> tuple[list[str], list[dict[str, Any]]]:
+    """The files to replay under ``paths`` (sorted), and a failed row for each thing the
+    walk could not read: a folder it cannot list, an entry it cannot tell the kind of (a
+    link loop), a matching name that is not a regular file (a named pipe, device, socket
+    or dangling link: skipped, never opened), a link back to a folder above it (a loop:
+    not followed). Links to folders are followed, each folder walked once."""
+    files: list[str] = []
+    failed: list[dict[str, Any]] = []
+    walked: set[tuple[int, int]] = set()
+
+    def matches(name: str) -> bool:
+        return any(name.endswith("." + e) for e in extensions)
+
+    def walk(folder: str, above: frozenset[tuple[int, int]]) -> None:
+        try:
+            st = os.stat(folder)
+            key = (st.st_dev, st.st_ino)
+            if key in above:
+                failed.append(
+                    _failed_row(folder, "a link back to a folder above it (a loop): not followed")
+                )
+                return
+            if key in walked:
+                return  # reached through another link: its files are listed once
+            walked.add(key)
+            with os.scandir(folder) as it:
+                entries = sorted(it, key=lambda e: e.name)
+        except OSError as e:
+            failed.append(_failed_row(folder, f"cannot list the folder: {_os_error(e)}"))
+            return
+        for entry in entries:
+            path = os.path.join(folder, entry.name)
+            try:
+                is_dir = entry.is_dir()
+                is_file = not is_dir and entry.is_file()
+            except OSError as e:
+                failed.append(_failed_row(path, f"cannot tell what it is: {_os_error(e)}"))
+                continue
+            if is_dir:
+                walk(path, above | {key})
+            elif matches(entry.name):
+                if is_file:
+                    files.append(path)
+                else:
+                    failed.append(
+                        _failed_row(
+                            path,
+                            "not a regular file (a named pipe, device, socket or dangling "
+                            "link): skipped",
+                        )
+                    )
+
     for p in paths:
         if os.path.isdir(p):
-            for root, _dirs, files in os.walk(p):
-                out.extend(
-                    os.path.join(root, f)
-                    for f in files
-                    if any(f.endswith("." + e) for e in extensions)
-                )
+            walk(p, frozenset())
         else:
-            out.append(p)
-    return sorted(out)
+            files.append(p)
+    return sorted(files), failed
+
+
+def _os_error(e: OSError) -> str:
+    return f"{e.strerror or e} (errno {e.errno})" if e.errno is not None else str(e)
 
 
 def audit_files(
@@ -218,12 +288,18 @@ def audit_files(
 ) -> FleetAudit:
     """Audits local files on this machine: ``paths`` are files or folders (searched for
     ``*.mcap``), replayed ``jobs`` at a time (default: one per core) with ``adp.replay``'s
-    keywords ``options`` (``preset``, ``config``, ``mode``, ``actions_topic``, ...)."""
-    files = _expand_local(_path_list(paths), file_extensions)
+    keywords ``options`` (``preset``, ``config``, ``mode``, ``actions_topic``, ...).
+
+    The walk loses nothing silently: a folder it cannot list, an entry whose kind it
+    cannot tell, and a matching name that is not a regular file (a named pipe is never
+    opened) each give a row with outcome ``failed`` and the reason in ``error``. Links to
+    folders are followed, each folder once (a link back to a folder above it is a failed
+    row, not a loop); names that are not UTF-8 are carried as ``os.fsdecode`` gives them."""
+    files, failed = _expand_local(_path_list(paths), file_extensions)
     workers = jobs or os.cpu_count() or 1
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         rows = list(pool.map(lambda p: replay_episode(p, p, options), files))
-    return FleetAudit.of(rows, options)
+    return FleetAudit.of(rows + failed, options)
 
 
 class _ReplayBatch:
