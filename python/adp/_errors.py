@@ -61,7 +61,13 @@ class InputTypeError(AdpError, TypeError):
 
 
 class LogError(AdpError, OSError):
-    """Writing or reading an MCAP log failed."""
+    """Writing or reading an MCAP log failed.
+
+    ``errno``, ``strerror`` and ``filename`` are those of ``OSError`` (set when the
+    operating system said why); ``window`` is, for an ``EpisodeLogger``, the window
+    whose record was not written (``None`` before the first chunk, or elsewhere)."""
+
+    window: int | None = None
 
 
 for _cls in (AdpError, ShapeError, InvalidValueError, ConfigError, InputTypeError, LogError):

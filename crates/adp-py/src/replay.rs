@@ -351,7 +351,9 @@ fn config_of(obj: &Bound<'_, PyAny>) -> PyResult<(Option<PathBuf>, Option<GivenC
     source, *, preset = String::from("official"), config = None, mode = None, omega = None,
     actions_topic = None, pose_topic = None, decision_topic = None, field = None,
     model = String::from("openvla-oft-7b"), ratio = None, tolerance = 1e-9, no_audit = false, label = None,
-))]
+), text_signature = "(source, *, preset='official', config=None, mode=None, omega=None, \
+    actions_topic=None, pose_topic=None, decision_topic=None, field=None, \
+    model='openvla-oft-7b', ratio=None, tolerance=1e-09, no_audit=False, label=None)")]
 #[allow(clippy::too_many_arguments)]
 pub fn replay(
     py: Python<'_>,
