@@ -83,7 +83,7 @@ pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
 /// Python's `UnicodeEncodeError`).
 pub fn text(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<String> {
     match obj.cast::<PyString>() {
-        Ok(s) => unicode(s, name),
+        Ok(s) => convert::unicode(s, name),
         Err(_) => Err(errors::input_type(
             name,
             format!("expected a str, got {}", convert::type_name(obj)),
@@ -110,17 +110,6 @@ where
                 alternatives(T::VARIANTS),
                 brief(&format!("{value:?}"))
             ),
-        )
-    })
-}
-
-/// The UTF-8 text of a Python `str`, or an [`errors::InvalidValueError`] naming `name`
-/// when it holds a lone surrogate.
-pub fn unicode(s: &Bound<'_, PyString>, name: &str) -> PyResult<String> {
-    s.to_cow().map(std::borrow::Cow::into_owned).map_err(|_| {
-        errors::value(
-            name,
-            "is not valid Unicode (it holds a lone surrogate such as '\\ud800')",
         )
     })
 }

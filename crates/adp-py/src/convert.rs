@@ -245,7 +245,7 @@ fn to_json(obj: &Bound<'_, PyAny>, name: &str, depth: usize) -> PyResult<Value> 
         return float_json(f.value(), name);
     }
     if let Ok(s) = obj.cast::<PyString>() {
-        return crate::args::unicode(s, name).map(Value::String);
+        return unicode(s, name).map(Value::String);
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
         if depth >= MAX_DEPTH {
@@ -314,6 +314,17 @@ fn dict_entries(
         map.insert(key, value);
     }
     Ok(map)
+}
+
+/// The UTF-8 text of a Python `str`, or an [`errors::InvalidValueError`] naming `name`
+/// when it holds a lone surrogate.
+pub fn unicode(s: &Bound<'_, PyString>, name: &str) -> PyResult<String> {
+    s.to_cow().map(std::borrow::Cow::into_owned).map_err(|_| {
+        errors::value(
+            name,
+            "is not valid Unicode (it holds a lone surrogate such as '\\ud800')",
+        )
+    })
 }
 
 #[cfg(test)]

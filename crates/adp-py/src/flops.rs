@@ -11,7 +11,7 @@ use crate::{args, convert};
 
 fn model(obj: &Bound<'_, PyAny>) -> PyResult<ModelCost> {
     if let Ok(name) = obj.cast::<PyString>() {
-        let name = &*args::unicode(name, "model")?;
+        let name = &*convert::unicode(name, "model")?;
         return ModelCost::preset(name).ok_or_else(|| {
             errors::config(format!(
                 "unknown model {}; presets are {}",

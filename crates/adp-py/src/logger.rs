@@ -272,16 +272,16 @@ fn written(path: &Path, what: &str, window: Option<u64>, e: adp_log::Error) -> P
 /// A metadata entry: a `str` key and a value, `str` or anything `str()` gives text of.
 fn entry(k: &Bound<'_, PyAny>, v: &Bound<'_, PyAny>, name: &str) -> PyResult<(String, String)> {
     let key = match k.cast::<pyo3::types::PyString>() {
-        Ok(s) => args::unicode(s, name)?,
+        Ok(s) => convert::unicode(s, name)?,
         Err(_) => return Err(errors::input_type(name, "keys must be strings")),
     };
     let value = match v.cast::<pyo3::types::PyString>() {
-        Ok(s) => args::unicode(s, name)?,
+        Ok(s) => convert::unicode(s, name)?,
         Err(_) => {
             let text = v
                 .str()
                 .map_err(|_| errors::input_type(name, "a value has no str()"))?;
-            args::unicode(&text, name)?
+            convert::unicode(&text, name)?
         }
     };
     Ok((key, value))

@@ -18,7 +18,7 @@ fn split(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<f64>>> {
         return Ok(None);
     };
     if let Ok(s) = obj.cast::<PyString>() {
-        return core(core_select::parse_split(&args::unicode(s, "split")?)).map(Some);
+        return core(core_select::parse_split(&convert::unicode(s, "split")?)).map(Some);
     }
     if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
         let mut weights = Vec::new();
