@@ -10,6 +10,7 @@
 //! - [`render`]: table, JSON Lines, CSV, SVG figure, summaries, diagnostics;
 //! - [`output`]: output files that never touch an input, written whole or not at all;
 //! - [`progress`]: the progress bar of large files on a terminal;
+//! - [`signals`]: SIGINT and SIGTERM remove the outputs' temporary files (the binary's);
 //! - [`run`] (in [`entry`]): the whole of `adp-cli`, called by the binary and by the
 //!   `adp-py` wheel's `adp-cli` command, mapping outcomes to exit codes.
 //!
@@ -23,5 +24,6 @@ pub mod entry;
 pub mod output;
 pub mod progress;
 pub mod render;
+pub mod signals;
 
 pub use entry::run;

@@ -6,5 +6,6 @@
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    adp_cli::signals::install();
     ExitCode::from(adp_cli::run(std::env::args_os()))
 }

@@ -1,25 +1,34 @@
 //! Output files (`--plot`, `--write`, `--report`): never an input, never the same file
-//! twice, and written whole or not at all.
+//! twice, written whole or not at all, and respectful of what they replace.
 //!
 //! - [`check`] compares every output with every input (the logs, the config file) and
 //!   with the other outputs: by device and inode when the file exists (so a hard link
 //!   or a symbolic link to an input is caught, which comparing paths misses), else by
-//!   its canonical folder and name.
-//! - [`Pending`] writes to a temporary file in the target's folder and renames it into
-//!   place on [`Pending::commit`]: a run that fails half-way leaves the target as it
-//!   was and no temporary file behind.
+//!   its canonical folder and name. Outputs that are not regular files (`/dev/null`, a
+//!   terminal, a named pipe) are written in place, so they are not compared.
+//! - [`Pending`] writes an output. A regular file (or none yet) is written to a
+//!   temporary file in the folder of the file it replaces and renamed into place on
+//!   [`Pending::commit`]: a run that fails half-way leaves the target as it was. A
+//!   symbolic link is followed (the file it points to is replaced, the link stays);
+//!   the replaced file's mode and owner are kept. Anything that is not a regular file
+//!   (a character device, a named pipe, the process's own stdout or stderr, even when
+//!   they are redirected to a file) is opened and written in place, never renamed
+//!   over.
+//! - Every temporary file is registered while it exists: dropping a [`Pending`]
+//!   removes it, and [`remove_temporary_files`] (called on SIGINT, SIGTERM and SIGHUP,
+//!   see [`signals`](crate::signals)) removes those of the whole process.
 //! - [`write`], [`write_reports`] and [`write_copy`] write the figure, the reports and
 //!   the annotated copy of a log through it.
 
-use std::fs::{File, OpenOptions};
+use std::fs::{File, Metadata, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
 
 use adp_log::{CopyOptions, DecisionEvent};
 use adp_replay::EpisodeReport;
 use anyhow::{Context, Result, bail};
-
 /// What identifies a file: device and inode on Unix, the canonical path elsewhere.
 #[derive(Debug, Clone, PartialEq, Eq)]
 enum FileId {
@@ -69,7 +78,8 @@ pub struct Named<'a> {
 
 /// Refuses outputs that are inputs (same device and inode, whatever the path: hard
 /// links, symbolic links, `./x` and `x`), outputs named twice, and outputs that are
-/// folders.
+/// folders. An output that exists and is not a regular file (`/dev/null`, a terminal, a
+/// named pipe) is written in place and not compared.
 ///
 /// # Errors
 /// A message naming both flags and paths.
@@ -80,8 +90,11 @@ pub fn check(inputs: &[Named<'_>], outputs: &[Named<'_>]) -> Result<()> {
         .collect();
     let mut seen: Vec<(Named<'_>, Option<FileId>, Option<PathBuf>)> = Vec::new();
     for out in outputs {
-        if out.path.is_dir() {
-            bail!("{} {}: is a folder", out.flag, out.path.display());
+        match std::fs::metadata(out.path) {
+            Ok(m) if m.is_dir() => bail!("{} {}: is a folder", out.flag, out.path.display()),
+            // Written in place: a device or a pipe holds nothing to overwrite.
+            Ok(m) if !m.is_file() => continue,
+            _ => {}
         }
         let id = file_id(out.path);
         if let Some(id) = &id {
@@ -117,28 +130,148 @@ pub fn check(inputs: &[Named<'_>], outputs: &[Named<'_>]) -> Result<()> {
     Ok(())
 }
 
-/// A file being written: a temporary file next to its target, renamed into place by
-/// [`Pending::commit`] and removed if dropped before.
+/// The temporary files of this process that exist now.
+static TEMPORARY: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn temporary() -> MutexGuard<'static, Vec<PathBuf>> {
+    TEMPORARY
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Removes every temporary file of this process and returns the registry, locked: no
+/// new one is created while the guard lives (the signal handler holds it until the
+/// process ends).
+pub fn remove_temporary_files() -> MutexGuard<'static, Vec<PathBuf>> {
+    let mut temps = temporary();
+    for t in temps.drain(..) {
+        let _ = std::fs::remove_file(&t);
+    }
+    temps
+}
+
+/// Where an output's bytes go.
+#[derive(Debug)]
+enum Sink {
+    /// A temporary file, renamed onto `target` (the file a link points to) on commit.
+    Replace { temp: PathBuf, target: PathBuf },
+    /// The file itself, written in place (not a regular file, or the process's stdout
+    /// or stderr).
+    InPlace,
+}
+
+/// A file being written (see the [module docs](self)): through a temporary file renamed
+/// into place by [`Pending::commit`] and removed if dropped before, or in place.
 #[derive(Debug)]
 pub struct Pending {
-    temp: PathBuf,
-    target: PathBuf,
+    sink: Sink,
+    /// The path as given, for messages.
+    shown: PathBuf,
     file: Option<BufWriter<File>>,
 }
 
 /// Distinguishes the temporary files of one process.
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
+/// The path `path` names once its symbolic links are followed, for a path whose final
+/// file does not exist (a dangling link is written through, as a shell's `>` does).
+fn follow_links(path: &Path) -> Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let to = std::fs::read_link(&p)
+                    .with_context(|| format!("cannot read the link {}", p.display()))?;
+                p = match p.parent() {
+                    Some(parent) if to.is_relative() => parent.join(to),
+                    _ => to,
+                };
+            }
+            _ => return Ok(p),
+        }
+    }
+    bail!("{}: too many levels of symbolic links", path.display())
+}
+
+/// This process's stdout or stderr, duplicated, when `meta` is the file it writes to
+/// (`--report /dev/stdout`, or a path of the file stdout is redirected to): written in
+/// place, at the stream's own offset.
+#[cfg(unix)]
+fn standard_stream(meta: &Metadata) -> Option<File> {
+    use std::os::fd::AsFd;
+    use std::os::unix::fs::MetadataExt;
+    let streams = [
+        std::io::stdout().as_fd().try_clone_to_owned(),
+        std::io::stderr().as_fd().try_clone_to_owned(),
+    ];
+    streams.into_iter().flatten().map(File::from).find(|f| {
+        f.metadata()
+            .is_ok_and(|m| m.dev() == meta.dev() && m.ino() == meta.ino())
+    })
+}
+
+#[cfg(not(unix))]
+fn standard_stream(_meta: &Metadata) -> Option<File> {
+    None
+}
+
+/// Gives the temporary file the mode and, where the process may, the owner of the file
+/// it replaces.
+fn keep_attributes(file: &File, old: &Metadata) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        // Only a privileged process may give a file away; others keep their own.
+        let _ = std::os::unix::fs::fchown(file, Some(old.uid()), Some(old.gid()));
+    }
+    file.set_permissions(old.permissions())
+}
+
 impl Pending {
-    /// Starts writing `target` (through a new temporary file in its folder).
+    /// Starts writing `target`: through a new temporary file in the folder of the file
+    /// it names (links followed), or in place when that is not a regular file.
     ///
     /// # Errors
-    /// When the folder cannot hold a new file.
+    /// When the target is a folder, cannot be opened in place, or its folder cannot hold
+    /// a new file.
     pub fn create(target: &Path) -> Result<Self> {
-        let name = target
+        let shown = target.to_path_buf();
+        let existing = match std::fs::metadata(target) {
+            Ok(m) => Some(m),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(e).with_context(|| format!("cannot write {}", target.display())),
+        };
+        if let Some(m) = &existing {
+            if m.is_dir() {
+                bail!("{}: is a folder", target.display());
+            }
+            let in_place = match standard_stream(m) {
+                Some(stream) => Some(stream),
+                None if !m.is_file() => Some(
+                    OpenOptions::new()
+                        .write(true)
+                        .open(target)
+                        .with_context(|| format!("cannot write {}", target.display()))?,
+                ),
+                None => None,
+            };
+            if let Some(file) = in_place {
+                return Ok(Pending {
+                    sink: Sink::InPlace,
+                    shown,
+                    file: Some(BufWriter::new(file)),
+                });
+            }
+        }
+        let resolved = match &existing {
+            Some(_) => std::fs::canonicalize(target)
+                .with_context(|| format!("cannot resolve {}", target.display()))?,
+            None => follow_links(target)?,
+        };
+        let name = resolved
             .file_name()
             .with_context(|| format!("{}: not a file name", target.display()))?;
-        let folder = match target.parent() {
+        let folder = match resolved.parent() {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
         };
@@ -148,16 +281,34 @@ impl Pending {
             name.to_string_lossy(),
             std::process::id()
         ));
-        let file = OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&temp)
-            .with_context(|| format!("cannot create {}", temp.display()))?;
-        Ok(Pending {
-            temp,
-            target: target.to_path_buf(),
+        let file = {
+            let mut temps = temporary();
+            let file = OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&temp)
+                .with_context(|| format!("cannot create {}", temp.display()))?;
+            temps.push(temp.clone());
+            file
+        };
+        let pending = Pending {
+            sink: Sink::Replace {
+                temp,
+                target: resolved,
+            },
+            shown,
             file: Some(BufWriter::new(file)),
-        })
+        };
+        if let (Some(old), Some(f)) = (&existing, &pending.file) {
+            keep_attributes(f.get_ref(), old)
+                .with_context(|| format!("cannot keep the mode of {}", target.display()))?;
+        }
+        Ok(pending)
+    }
+
+    /// The path as given.
+    pub fn path(&self) -> &Path {
+        &self.shown
     }
 
     /// The stream to write the contents to.
@@ -174,7 +325,8 @@ impl Pending {
         self.file.take()
     }
 
-    /// Flushes the contents to disk and renames the file into place.
+    /// Flushes the contents to disk and renames the file into place (or, written in
+    /// place, flushes them).
     ///
     /// # Errors
     /// When writing or renaming fails (the temporary file is removed then).
@@ -188,17 +340,24 @@ impl Pending {
     /// # Errors
     /// As [`Pending::commit`].
     pub fn commit_with(mut self, file: Option<BufWriter<File>>) -> Result<()> {
+        let shown = self.shown.display().to_string();
         if let Some(f) = file {
             let f = f
                 .into_inner()
                 .map_err(|e| e.into_error())
-                .with_context(|| format!("cannot write {}", self.temp.display()))?;
-            f.sync_all()
-                .with_context(|| format!("cannot write {}", self.temp.display()))?;
+                .with_context(|| format!("cannot write {shown}"))?;
+            if matches!(self.sink, Sink::Replace { .. }) {
+                f.sync_all()
+                    .with_context(|| format!("cannot write {shown}"))?;
+            }
         }
-        std::fs::rename(&self.temp, &self.target)
-            .with_context(|| format!("cannot write {}", self.target.display()))?;
-        self.temp = PathBuf::new();
+        if let Sink::Replace { temp, target } = &self.sink {
+            let mut temps = temporary();
+            std::fs::rename(temp, target).with_context(|| format!("cannot write {shown}"))?;
+            temps.retain(|t| t != temp);
+            drop(temps);
+            self.sink = Sink::InPlace;
+        }
         Ok(())
     }
 }
@@ -206,34 +365,40 @@ impl Pending {
 impl Drop for Pending {
     fn drop(&mut self) {
         drop(self.file.take());
-        if !self.temp.as_os_str().is_empty() {
-            let _ = std::fs::remove_file(&self.temp);
+        if let Sink::Replace { temp, .. } = &self.sink {
+            let mut temps = temporary();
+            let _ = std::fs::remove_file(temp);
+            temps.retain(|t| t != temp);
         }
     }
 }
 
-/// Writes `bytes` to `target` whole, or leaves it as it was.
+/// Writes `bytes` to `pending` whole, or leaves its target as it was.
 ///
 /// # Errors
-/// As [`Pending::create`] and [`Pending::commit`].
-pub fn write(target: &Path, bytes: &[u8]) -> Result<()> {
-    let mut pending = Pending::create(target)?;
+/// As [`Pending::commit`].
+pub fn write(mut pending: Pending, bytes: &[u8]) -> Result<()> {
+    let shown = pending.path().display().to_string();
     pending
         .writer()
         .write_all(bytes)
-        .with_context(|| format!("cannot write {}", target.display()))?;
+        .with_context(|| format!("cannot write {shown}"))?;
     pending.commit()
 }
 
 /// Writes `--report FILE`: one JSON object per input file, in the order given.
 ///
 /// # Errors
-/// As [`Pending::create`] and [`Pending::commit`].
-pub fn write_reports(path: &Path, reports: &[EpisodeReport]) -> Result<()> {
-    let mut pending = Pending::create(path)?;
+/// As [`Pending::commit`].
+pub fn write_reports(mut pending: Pending, reports: &[EpisodeReport]) -> Result<()> {
+    let shown = pending.path().display().to_string();
     for r in reports {
-        serde_json::to_writer(pending.writer(), r)?;
-        pending.writer().write_all(b"\n")?;
+        serde_json::to_writer(pending.writer(), r)
+            .with_context(|| format!("cannot write {shown}"))?;
+        pending
+            .writer()
+            .write_all(b"\n")
+            .with_context(|| format!("cannot write {shown}"))?;
     }
     pending.commit()
 }
@@ -243,19 +408,18 @@ pub fn write_reports(path: &Path, reports: &[EpisodeReport]) -> Result<()> {
 ///
 /// # Errors
 /// When the input cannot be read or the output written (the target is left as it was).
-pub fn write_copy(input: &Path, output: &Path, decisions: Vec<DecisionEvent>) -> Result<()> {
+pub fn write_copy(input: &Path, mut pending: Pending, decisions: Vec<DecisionEvent>) -> Result<()> {
+    let shown = pending.path().display().to_string();
     let reader = File::open(input).with_context(|| format!("cannot open {}", input.display()))?;
-    let mut pending = Pending::create(output)?;
     let Some(file) = pending.take() else {
-        bail!("cannot write {}", output.display());
+        bail!("cannot write {shown}");
     };
     let (file, report) =
         adp_log::copy_with_decisions(reader, file, decisions, &CopyOptions::default())
-            .with_context(|| format!("cannot write {}", output.display()))?;
+            .with_context(|| format!("cannot write {shown}"))?;
     pending.commit_with(Some(file))?;
     eprintln!(
-        "wrote {}: {} messages copied, {} replayed decisions on {}",
-        output.display(),
+        "wrote {shown}: {} messages copied, {} replayed decisions on {}",
         report.messages,
         report.decisions,
         CopyOptions::default().decision_topic
@@ -320,12 +484,20 @@ mod tests {
         let d = dir("pending");
         let target = d.join("out.svg");
         std::fs::write(&target, b"old").unwrap();
+        let held;
         {
             let mut p = Pending::create(&target).unwrap();
             p.writer().write_all(b"half").unwrap();
+            let Sink::Replace { temp, .. } = &p.sink else {
+                panic!("a regular file is replaced")
+            };
+            held = temp.clone();
+            assert!(temporary().contains(&held), "registered");
         }
+        assert!(!temporary().contains(&held), "unregistered");
+        assert!(!held.exists());
         assert_eq!(std::fs::read(&target).unwrap(), b"old");
-        write(&target, b"new").unwrap();
+        write(Pending::create(&target).unwrap(), b"new").unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"new");
         let left: Vec<_> = std::fs::read_dir(&d).unwrap().collect();
         assert_eq!(left.len(), 1, "no temporary file is left");

@@ -16,7 +16,7 @@ use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
 use crate::cli::{Format, ReplayArgs};
-use crate::output::{self, Named};
+use crate::output::{self, Named, Pending};
 use crate::progress::Bar;
 use crate::render::diagnostics::diagnostics;
 use crate::render::summary::{self, FileRow};
@@ -89,14 +89,38 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     one(args, &options, &args.files[0])
 }
 
+/// The outputs of a one-file run, opened before the replay: a folder that cannot hold
+/// them fails at once, and a temporary file exists only while its output is written.
+struct Outputs {
+    write: Option<Pending>,
+    plot: Option<Pending>,
+    report: Option<Pending>,
+}
+
+impl Outputs {
+    fn open(args: &ReplayArgs) -> Result<Self> {
+        let open = |p: &Option<std::path::PathBuf>| p.as_deref().map(Pending::create).transpose();
+        // Files first: a pipe's opening waits for its reader.
+        let write = open(&args.write)?;
+        let report = open(&args.report)?;
+        let plot = open(&args.plot)?;
+        Ok(Outputs {
+            write,
+            plot,
+            report,
+        })
+    }
+}
+
 fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcome> {
     let label = path.display().to_string();
     let format = args.output_format();
+    let mut outputs = Outputs::open(args)?;
     let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
-    let mut plot = args.plot.as_ref().map(|_| PlotData::new());
-    let mut copy = args.write.as_ref().map(|_| LogDecisions::default());
+    let mut plot = outputs.plot.as_ref().map(|_| PlotData::new());
+    let mut copy = outputs.write.as_ref().map(|_| LogDecisions::default());
     let bar = Bar::over_file(path);
-    let report = {
+    let replayed = {
         let mut renderer = Renderer::new(format, &mut out, None);
         let mut tee = Tee::new()
             .with(&mut renderer)
@@ -104,9 +128,20 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             .with_some(copy.as_mut());
         let source = LogSource::Path(path.to_path_buf());
         replay_with_progress(&source, options, &mut tee, bar.progress().as_deref())
-            .with_context(|| label.clone())?
     };
     bar.finish();
+    let report = match replayed {
+        Ok(r) => r,
+        Err(e) => {
+            let e = anyhow::Error::from(e);
+            // The row of a file that could not be replayed, as with several inputs.
+            if let Some(pending) = outputs.report.take() {
+                let row = EpisodeReport::failed(&label, &format!("{e:#}"));
+                output::write_reports(pending, &[row])?;
+            }
+            return Err(e.context(label));
+        }
+    };
     match format {
         Format::Table => {
             let estimate = report
@@ -118,16 +153,18 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
         Format::Json | Format::Csv => eprint!("{}", summary::audit(&report)),
     }
     out.flush()?;
+    drop(out);
     eprint!("{}", diagnostics(&label, &report));
-    if let (Some(path_svg), Some(p)) = (&args.plot, &plot) {
-        output::write(path_svg, svg::render(p).as_bytes())?;
-        eprintln!("wrote {}", path_svg.display());
+    if let (Some(pending), Some(p)) = (outputs.plot.take(), &plot) {
+        let shown = pending.path().display().to_string();
+        output::write(pending, svg::render(p).as_bytes())?;
+        eprintln!("wrote {shown}");
     }
-    if let (Some(out_path), Some(c)) = (&args.write, copy) {
-        output::write_copy(path, out_path, c.0)?;
+    if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
+        output::write_copy(path, pending, c.0)?;
     }
-    if let Some(report_path) = &args.report {
-        output::write_reports(report_path, &[options.report(&label, &report)])?;
+    if let Some(pending) = outputs.report.take() {
+        output::write_reports(pending, &[options.report(&label, &report)])?;
     }
     Ok(report.outcome())
 }
@@ -148,6 +185,7 @@ fn disagreement(label: &str, report: &FileReport) -> Option<String> {
 
 fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     let format = args.output_format();
+    let report_out = args.report.as_deref().map(Pending::create).transpose()?;
     let total: u64 = args
         .files
         .iter()
@@ -200,8 +238,8 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
             Err(e) => EpisodeReport::failed(&d.label, e),
         })
         .collect();
-    if let Some(report_path) = &args.report {
-        output::write_reports(report_path, &reports)?;
+    if let Some(pending) = report_out {
+        output::write_reports(pending, &reports)?;
     }
     let mut out = BufWriter::new(std::io::stdout().lock());
     if format == Format::Csv {

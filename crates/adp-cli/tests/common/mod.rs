@@ -249,17 +249,7 @@ where
         err.read_to_string(&mut s).unwrap();
         s
     });
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed() > Duration::from_secs(60) {
-            let _ = child.kill();
-            panic!("adp-cli {args:?} hung");
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
+    let status = wait(&mut child, &format!("adp-cli {args:?}"));
     let run = Run {
         code: status.code().unwrap_or(-1),
         stdout: t_out.join().unwrap(),
@@ -272,6 +262,22 @@ where
     );
     assert_ne!(run.code, 101, "adp-cli {args:?} panicked");
     run
+}
+
+/// Waits for `child` under a 60 s limit (a harness against hangs, not a timing): a child
+/// still running then is killed and the test fails, naming `what`.
+pub fn wait(child: &mut std::process::Child, what: &str) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("{what} hung");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
 }
 
 /// The JSON Lines of a run's stdout.

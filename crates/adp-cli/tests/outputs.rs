@@ -1,0 +1,260 @@
+//! Outputs (`--write`, `--plot`, `--report`) respect what they replace: devices and named
+//! pipes are written in place, links are followed, a replaced file keeps its mode and
+//! owner, a signal leaves no temporary file, and a file that cannot be replayed still
+//! gets its report row.
+#![cfg(unix)]
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::Read;
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn log_file(dir: &TempDir) -> PathBuf {
+    let e = episode(21, 12, 8);
+    dir.file("in.mcap", &json_log(&e, &JsonLog::default()))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The hidden temporary files left in `dir`.
+fn temporaries(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect()
+}
+
+fn mkfifo(path: &Path) {
+    let ok = Command::new("mkfifo").arg(path).status().unwrap().success();
+    assert!(ok, "mkfifo {}", path.display());
+}
+
+/// Reads a named pipe to its end in a thread (opening it blocks until a writer comes).
+fn drain(path: &Path) -> std::thread::JoinHandle<Vec<u8>> {
+    let path = path.to_path_buf();
+    std::thread::spawn(move || {
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .unwrap()
+            .read_to_end(&mut bytes)
+            .unwrap();
+        bytes
+    })
+}
+
+#[test]
+fn devices_and_named_pipes_are_written_in_place() {
+    let dir = TempDir::new("out-devices");
+    let log = log_file(&dir);
+    // A character device of our own (the machine's /dev/null, elsewhere).
+    let null = dir.path("null");
+    let made = Command::new("mknod")
+        .args([s(&null), "c", "1", "3"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if made {
+        let r = run(["replay", s(&log), "--report", s(&null), "--plot", s(&null)]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let m = std::fs::metadata(&null).unwrap();
+        assert!(m.file_type().is_char_device(), "still the device");
+        assert_eq!((m.rdev() >> 8, m.rdev() & 0xff), (1, 3));
+    } else {
+        eprintln!("skipped: mknod is not permitted here");
+    }
+    // A named pipe: the figure comes through it, the pipe stays.
+    let fifo = dir.path("plot.svg");
+    mkfifo(&fifo);
+    let reader = drain(&fifo);
+    let r = run(["replay", s(&log), "--plot", s(&fifo)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let svg = reader.join().unwrap();
+    assert!(
+        svg.starts_with(b"<svg") || svg.starts_with(b"<?xml"),
+        "the figure"
+    );
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    assert!(temporaries(dir.0.as_path()).is_empty());
+}
+
+#[test]
+fn links_are_followed_and_stdout_is_written_in_place() {
+    let dir = TempDir::new("out-links");
+    let log = log_file(&dir);
+    std::fs::create_dir(dir.path("real")).unwrap();
+    // A link to an existing file: the file is replaced, the link stays a link.
+    let real = dir.path("real/report.jsonl");
+    std::fs::write(&real, b"old\n").unwrap();
+    let link = dir.path("report.jsonl");
+    std::os::unix::fs::symlink("real/report.jsonl", &link).unwrap();
+    // A dangling link: written through, as a shell's `>` would.
+    let dangling = dir.path("plot.svg");
+    std::os::unix::fs::symlink("real/plot.svg", &dangling).unwrap();
+    let r = run([
+        "replay",
+        s(&log),
+        "--report",
+        s(&link),
+        "--plot",
+        s(&dangling),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(std::fs::symlink_metadata(&link).unwrap().is_symlink());
+    assert!(std::fs::symlink_metadata(&dangling).unwrap().is_symlink());
+    let rows = json_lines(&std::fs::read_to_string(&real).unwrap());
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0]["outcome"], "success");
+    assert!(std::fs::metadata(dir.path("real/plot.svg")).unwrap().len() > 0);
+    assert!(temporaries(&dir.path("real")).is_empty());
+
+    // The process's stdout by its /proc name (a pipe here): the row comes out on it.
+    let r = run(["replay", s(&log), "--json", "--report", "/proc/self/fd/1"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let lines = json_lines(&r.stdout);
+    assert_eq!(lines.last().unwrap()["outcome"], "success", "{}", r.stdout);
+    assert_eq!(lines.len(), 13, "12 decisions, then the row");
+
+    // Stdout redirected to a file, and that file named as the report: the table and
+    // the row share it, nothing is renamed over the file the shell opened.
+    let out = dir.path("stdout.txt");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(["replay", s(&log), "--report", s(&out)])
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(wait(&mut child, "adp-cli").success());
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("windows"), "the table is kept: {text}");
+    assert!(text.trim_end().ends_with('}'), "the row follows it: {text}");
+}
+
+#[test]
+fn a_replaced_file_keeps_its_mode_and_owner() {
+    let dir = TempDir::new("out-mode");
+    let log = log_file(&dir);
+    let cases = [
+        ("report.jsonl", 0o600),
+        ("plot.svg", 0o640),
+        ("out.mcap", 0o604),
+    ];
+    for (name, mode) in cases {
+        let p = dir.file(name, b"old");
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        // As root the owner can be given away, and must come back as it was.
+        let _ = std::os::unix::fs::chown(&p, Some(1234), Some(5678));
+    }
+    let owner = std::fs::metadata(dir.path("report.jsonl")).unwrap();
+    let r = run([
+        "replay",
+        s(&log),
+        "--report",
+        s(&dir.path("report.jsonl")),
+        "--plot",
+        s(&dir.path("plot.svg")),
+        "--write",
+        s(&dir.path("out.mcap")),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    for (name, mode) in cases {
+        let m = std::fs::metadata(dir.path(name)).unwrap();
+        assert_ne!(m.len(), 3, "{name} was replaced");
+        assert_eq!(m.mode() & 0o7777, mode, "{name}");
+        assert_eq!((m.uid(), m.gid()), (owner.uid(), owner.gid()), "{name}");
+    }
+    // A new file gets the usual mode, not one of the above.
+    let r = run(["replay", s(&log), "--report", s(&dir.path("new.jsonl"))]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let m = std::fs::metadata(dir.path("new.jsonl")).unwrap();
+    assert_eq!(m.uid(), own_uid(), "owned by whoever ran it");
+}
+
+/// The uid this test runs as (the owner of a file it creates).
+fn own_uid() -> u32 {
+    let d = TempDir::new("out-uid");
+    let p = d.file("x", b"");
+    std::fs::metadata(p).unwrap().uid()
+}
+
+#[test]
+fn a_signal_during_write_leaves_no_temporary_file() {
+    for signal in ["INT", "TERM"] {
+        let dir = TempDir::new(&format!("out-signal-{signal}"));
+        let log = log_file(&dir);
+        let out = dir.path("out.mcap");
+        let kept = dir.file("report.jsonl", b"earlier\n");
+        // The figure goes to a named pipe nobody reads: the run blocks there, with the
+        // temporary files of --write and --report already made.
+        let fifo = dir.path("plot.svg");
+        mkfifo(&fifo);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+            .args(["replay", s(&log), "--write", s(&out)])
+            .args(["--report", s(&kept), "--plot", s(&fifo)])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        while temporaries(&dir.0).len() < 2 {
+            if start.elapsed() > Duration::from_secs(60) {
+                let _ = child.kill();
+                panic!("{signal}: the temporary files never appeared");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let sent = Command::new("kill")
+            .args([&format!("-{signal}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let status = wait(&mut child, "adp-cli");
+        assert!(!status.success(), "{signal}: {status:?}");
+        assert_eq!(temporaries(&dir.0), Vec::<String>::new(), "{signal}");
+        assert!(!out.exists(), "{signal}: no half copy");
+        assert_eq!(std::fs::read(&kept).unwrap(), b"earlier\n", "{signal}");
+    }
+}
+
+#[test]
+fn a_single_input_that_cannot_be_replayed_still_writes_its_row() {
+    let dir = TempDir::new("out-failed-row");
+    let e = episode(5, 6, 8);
+    let inputs = [
+        ("not-mcap.mcap", b"not an MCAP file at all".to_vec()),
+        (
+            "no-omega.mcap",
+            json_log(
+                &e,
+                &JsonLog {
+                    no_chunks: true,
+                    ..JsonLog::default()
+                },
+            ),
+        ),
+    ];
+    for (name, bytes) in inputs {
+        let log = dir.file(name, &bytes);
+        let report = dir.file("report.jsonl", b"{\"outcome\":\"success\"}\n");
+        let r = run(["replay", s(&log), "--report", s(&report)]);
+        assert_eq!(r.code, 2, "{name}: {}", r.stderr);
+        let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
+        assert_eq!(rows.len(), 1, "{name}");
+        assert_eq!(rows[0]["outcome"], "failed", "{name}");
+        assert_eq!(rows[0]["path"], s(&log), "{name}");
+        let error = rows[0]["error"].as_str().unwrap();
+        assert!(
+            !error.is_empty() && r.stderr.contains(error),
+            "{name}: {error}"
+        );
+    }
+}
