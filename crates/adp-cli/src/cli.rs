@@ -20,7 +20,8 @@ Exit codes:
   3  the file is damaged (cut, unfinished, or with damaged chunks), or messages the
      windows depend on could not be decoded (an action chunk, replayed as an
      invalid_input window; a pose in observed mode): what was intact was replayed and
-     printed, and stderr says where the data ended and what was skipped, by cause
+     printed (if anything was), and stderr says where the data ended and what was
+     skipped, by cause
      (with --strict, the first undecodable message stops the replay: exit 2)
 With several files the most serious outcome wins: 2, then 1, then 3, then 0.";
 

@@ -150,3 +150,59 @@ fn a_log_without_its_summary_replays_every_window() {
     assert_eq!(decisions(&r).len(), n, "{}", r.stderr);
     assert!(r.stderr.contains("byte"), "{}", r.stderr);
 }
+
+/// A log with nothing intact to replay, because its first (or only) chunk was cut or
+/// skipped, is a damaged file (exit 3), not a failed one: stderr and its report row say
+/// where the data ended.
+#[test]
+fn a_log_cut_inside_its_first_chunk_says_where_the_data_ended() {
+    let dir = TempDir::new("first-chunk");
+    let e = episode(4, 30, 8);
+    // One chunk holds everything (1 MiB chunks), so no message survives a cut inside it.
+    let bytes = json_log(&e, &JsonLog::default());
+    let (_, start, end) = records(&bytes)
+        .into_iter()
+        .find(|r| r.0 == OP_CHUNK)
+        .unwrap();
+    let mut flipped = bytes.clone();
+    flipped[end - 20] ^= 0xff; // its only chunk fails its CRC and is skipped
+    let cases = [
+        ("cut-early", bytes[..start + 40].to_vec()),
+        ("cut-late", bytes[..end - 7].to_vec()),
+        ("skipped", flipped),
+    ];
+    for (name, bytes) in cases {
+        let f = dir.file(&format!("{name}.mcap"), &bytes);
+        let report = dir.path(&format!("{name}.jsonl"));
+        let r = run([
+            "replay",
+            f.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        assert_eq!(r.code, 3, "{name}: {}", r.stderr);
+        let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
+        assert_eq!(rows[0]["outcome"], "damaged", "{name}: {}", rows[0]);
+        assert_eq!(rows[0]["exit_code"], 3, "{name}");
+        assert_eq!(rows[0]["ending"], "damaged", "{name}");
+        let damage = rows[0]["damage"].as_str().unwrap_or_default();
+        assert!(damage.contains(" at byte "), "{name}: {}", rows[0]);
+        assert!(r.stderr.contains(damage), "{name}: {}", r.stderr);
+        // With another, intact, file beside it: the table counts it damaged.
+        let good = dir.file(
+            "good.mcap",
+            &json_log(&episode(5, 6, 8), &JsonLog::default()),
+        );
+        let r = run([
+            "replay",
+            f.to_str().unwrap(),
+            good.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        assert_eq!(r.code, 3, "{name}: {}", r.stderr);
+        let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
+        assert_eq!(rows[0]["outcome"], "damaged", "{name}: {}", rows[0]);
+        assert_eq!(rows[1]["outcome"], "success", "{name}");
+    }
+}

@@ -431,6 +431,21 @@ impl EpisodeReport {
         }
     }
 
+    /// The report of a file that could not be replayed, with the error's message: a
+    /// damaged one (exit code 3, `ending` and `damage` saying where the data ended) when
+    /// damage left nothing to replay (`damage`, from
+    /// [`ReplayError::damage`](crate::ReplayError::damage)), else a failed one.
+    pub fn of_error(path: &str, error: &str, damage: Option<&str>) -> Self {
+        let mut r = Self::failed(path, error);
+        if let Some(damage) = damage {
+            r.episode.outcome = Outcome::Damaged.name().into();
+            r.episode.exit_code = Outcome::Damaged.exit_code();
+            r.episode.ending = Some("damaged".into());
+            r.episode.damage = Some(damage.to_string());
+        }
+        r
+    }
+
     /// The report of a file that could not be replayed (exit code 2 alone).
     pub fn failed(path: &str, error: &str) -> Self {
         EpisodeReport {

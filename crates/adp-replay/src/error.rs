@@ -1,7 +1,9 @@
 //! The one error type of the replay library.
 //!
-//! Every variant is bad input or a bad setting (the CLI's exit code 2): damage inside a
-//! log is not an error, it is what [`FileReport::integrity`](crate::FileReport) says.
+//! Every variant but one is bad input or a bad setting (the CLI's exit code 2): damage
+//! inside a log is not an error, it is what [`FileReport::integrity`](crate::FileReport)
+//! says, unless the damage left nothing to replay ([`ReplayError::NothingIntact`], a
+//! damaged file: exit code 3).
 //! Messages read as `adp-cli` prints them (`Error: {e:#}`): a variant with a `source`
 //! names what failed, and the source says why.
 
@@ -58,6 +60,16 @@ pub enum ReplayError {
     /// length for a log of poses only, no chunk that decodes, or no window that closed.
     #[error("{0}")]
     NothingToReplay(String),
+    /// The log is damaged (cut, or its chunks skipped) and what is intact holds nothing
+    /// to replay: a damaged file (the CLI's exit code 3), not a failed one.
+    #[error("{why}; {damage}")]
+    NothingIntact {
+        /// Why nothing could be replayed.
+        why: String,
+        /// Where the data ended and what was skipped, as
+        /// [`Integrity::Damaged`](crate::Integrity) says it.
+        damage: String,
+    },
     /// An observer failed; its error as it is.
     #[error(transparent)]
     Observer(#[from] ObserverError),
@@ -72,6 +84,14 @@ impl ReplayError {
             ReplayError::Core(adp_core::Error::Config(_))
                 | ReplayError::InvalidGate(adp_core::Error::Config(_))
         )
+    }
+
+    /// Where the data of a damaged log ended, when damage left nothing to replay.
+    pub fn damage(&self) -> Option<&str> {
+        match self {
+            ReplayError::NothingIntact { damage, .. } => Some(damage),
+            _ => None,
+        }
     }
 
     /// The I/O error of an observer that failed writing (a closed pipe), if that is what

@@ -10,7 +10,7 @@
 
 use adp_core::Gate;
 use adp_core::config::Source as MotionSource;
-use adp_log::{Ending, Event, Input, Role};
+use adp_log::{EndReason, Ending, Event, Input, Role};
 
 use crate::audit::{Audit, Logged, Replayed};
 use crate::engine::Engine;
@@ -152,8 +152,45 @@ fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
     }
 }
 
-/// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`.
+/// Nothing could be replayed, for `why`: a damaged file when data was lost (where the
+/// data ended is said), bad input otherwise.
+fn nothing(read: &adp_log::ReadReport, why: String) -> ReplayError {
+    // Data was lost: parts skipped, or the file cut inside a record after an intact
+    // one. A file that is empty, not MCAP, noise after the magic, or unfinished at a
+    // record's end lost nothing it can be known to have held: bad input.
+    let lost = !read.damaged.is_empty()
+        || matches!(
+            &read.ending,
+            Some(Ending::EndedEarly(e)) if e.offset > MAGIC_LEN && matches!(
+                e.reason,
+                EndReason::Truncated { .. } | EndReason::UnfinishedChunk | EndReason::Damaged(_)
+            )
+        );
+    match Integrity::of_report(read) {
+        Integrity::Damaged(damage) if lost => {
+            // The damage says why itself ("data ended at byte N: <why>").
+            let why = match &read.ending {
+                Some(Ending::EndedEarly(e)) if e.reason.to_string() == why => {
+                    "nothing intact to replay".into()
+                }
+                _ => why,
+            };
+            ReplayError::NothingIntact { why, damage }
+        }
+        _ => ReplayError::NothingToReplay(why),
+    }
+}
+
+/// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`;
+/// a damaged file when damage is why.
 fn nothing_to_replay(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -> ReplayError {
+    match why_nothing(reader, options, seen) {
+        ReplayError::NothingToReplay(why) => nothing(&reader.report(), why),
+        e => e,
+    }
+}
+
+fn why_nothing(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -> ReplayError {
     let nothing = |why: String| ReplayError::NothingToReplay(why);
     if options.mode.is_none() && seen.chunks && !seen.poses && named_poses(options) {
         return nothing(format!(
@@ -189,6 +226,9 @@ fn nothing_to_replay(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -
         None => nothing("nothing to replay: the log holds no action chunks or poses".into()),
     }
 }
+
+/// The length of MCAP's magic bytes, where a file's first record starts.
+const MAGIC_LEN: u64 = 8;
 
 /// Replays one log (see the [module docs](self)).
 ///
@@ -369,7 +409,7 @@ fn run(
         )));
     }
     if tally.decisions == 0 {
-        let mut why = match (motion.mode, omega) {
+        let why = match (motion.mode, omega) {
             (MotionSource::Commanded, _) => format!(
                 "no window closed: the log has no action chunks to replay in commanded mode ({} poses)",
                 tally.poses
@@ -383,11 +423,7 @@ fn run(
                 tally.chunks, tally.poses
             ),
         };
-        if let Integrity::Damaged(d) = &integrity {
-            why.push_str("; ");
-            why.push_str(d);
-        }
-        return Err(ReplayError::NothingToReplay(why));
+        return Err(nothing(&read, why));
     }
     let audit = match audit {
         Some(a) if audited => Some(a.finish(integrity.is_damaged())),

@@ -133,11 +133,17 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
     let report = match replayed {
         Ok(r) => r,
         Err(e) => {
+            let damage = e.damage().map(str::to_string);
             let e = anyhow::Error::from(e);
             // The row of a file that could not be replayed, as with several inputs.
             if let Some(pending) = outputs.report.take() {
-                let row = EpisodeReport::failed(&label, &format!("{e:#}"));
+                let row = EpisodeReport::of_error(&label, &format!("{e:#}"), damage.as_deref());
                 output::write_reports(pending, &[row])?;
+            }
+            if damage.is_some() {
+                // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
+                eprintln!("error: {label}: {e:#}");
+                return Ok(Outcome::Damaged);
             }
             return Err(e.context(label));
         }
@@ -173,6 +179,8 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
 struct Done {
     label: String,
     result: Result<FileReport, String>,
+    /// Where the data ended, when damage left nothing to replay.
+    damage: Option<String>,
     rendered: Vec<u8>,
     stderr: String,
 }
@@ -221,8 +229,13 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
                     }
                     Err(_) => String::new(),
                 };
+                let damage = result
+                    .as_ref()
+                    .err()
+                    .and_then(|e| e.damage().map(str::to_string));
                 Done {
                     label,
+                    damage,
                     result: result.map_err(|e| format!("{:#}", anyhow::Error::from(e))),
                     rendered,
                     stderr,
@@ -235,7 +248,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         .iter()
         .map(|d| match &d.result {
             Ok(r) => options.report(&d.label, r),
-            Err(e) => EpisodeReport::failed(&d.label, e),
+            Err(e) => EpisodeReport::of_error(&d.label, e, d.damage.as_deref()),
         })
         .collect();
     if let Some(pending) = report_out {
@@ -251,7 +264,10 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         match &d.result {
             Ok(r) => outcome = outcome.worst(r.outcome()),
             Err(e) => {
-                outcome = outcome.worst(Outcome::Failed);
+                outcome = outcome.worst(match d.damage {
+                    Some(_) => Outcome::Damaged,
+                    None => Outcome::Failed,
+                });
                 if format != Format::Table {
                     eprintln!("error: {}: {e}", d.label);
                 }
@@ -265,6 +281,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
             .map(|d| FileRow {
                 label: &d.label,
                 result: d.result.as_ref().map_err(Clone::clone),
+                damaged: d.damage.is_some(),
             })
             .collect();
         let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();

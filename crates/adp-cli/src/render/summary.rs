@@ -196,6 +196,8 @@ pub struct FileRow<'a> {
     pub label: &'a str,
     /// Its report, or the error's one-line reason.
     pub result: Result<&'a FileReport, String>,
+    /// With an error: damage left nothing to replay (counted damaged, not failed).
+    pub damaged: bool,
 }
 
 /// The per-file summary table of several files, and the total.
@@ -252,10 +254,16 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                 );
             }
             Err(why) => {
-                failed += 1;
+                let what = if r.damaged {
+                    damaged += 1;
+                    "damaged"
+                } else {
+                    failed += 1;
+                    "error"
+                };
                 let _ = writeln!(
                     s,
-                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  error: {why}",
+                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {what}: {why}",
                     r.label, "-", "-", "-", "-", "-"
                 );
             }
