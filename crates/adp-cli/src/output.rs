@@ -21,7 +21,7 @@
 //!   the annotated copy of a log through it.
 
 use std::fs::{File, Metadata, OpenOptions};
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, MutexGuard};
@@ -403,14 +403,17 @@ pub fn write_reports(mut pending: Pending, reports: &[EpisodeReport]) -> Result<
     pending.commit()
 }
 
-/// Writes `--write OUT.mcap`: the input log plus the replayed `decisions`, and says so on
-/// stderr.
+/// Writes `--write OUT.mcap`: the input log (read again from its start, through the
+/// handle the replay read) plus the replayed `decisions`, and says so on stderr.
 ///
 /// # Errors
 /// When the input cannot be read or the output written (the target is left as it was).
-pub fn write_copy(input: &Path, mut pending: Pending, decisions: Vec<DecisionEvent>) -> Result<()> {
+pub fn write_copy(input: &File, mut pending: Pending, decisions: Vec<DecisionEvent>) -> Result<()> {
     let shown = pending.path().display().to_string();
-    let reader = File::open(input).with_context(|| format!("cannot open {}", input.display()))?;
+    let mut reader = input;
+    reader
+        .seek(SeekFrom::Start(0))
+        .context("cannot read the input a second time")?;
     let Some(file) = pending.take() else {
         bail!("cannot write {shown}");
     };

@@ -60,6 +60,15 @@ pub enum ReplayError {
     /// length for a log of poses only, no chunk that decodes, or no window that closed.
     #[error("{0}")]
     NothingToReplay(String),
+    /// The log needs a second reading (its first events do not decide the source of
+    /// motion) and its input cannot be read again (a pipe, a terminal, a device).
+    #[error(
+        "{0} cannot be read a second time (it is a pipe, a terminal or a device), and its \
+         first {lookahead} events do not decide what to replay (chunks or poses only): save \
+         it to a file and replay that",
+        lookahead = crate::replay::LOOKAHEAD
+    )]
+    NotRewindable(String),
     /// The log is damaged (cut, or its chunks skipped) and what is intact holds nothing
     /// to replay: a damaged file (the CLI's exit code 3), not a failed one.
     #[error("{why}; {damage}")]

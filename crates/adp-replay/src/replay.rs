@@ -10,7 +10,7 @@
 
 use adp_core::Gate;
 use adp_core::config::Source as MotionSource;
-use adp_log::{EndReason, Ending, Event, Input, Role};
+use adp_log::{EndReason, Ending, Event, Input, LogMetadata, Role};
 
 use crate::audit::{Audit, Logged, Replayed};
 use crate::engine::Engine;
@@ -18,7 +18,7 @@ use crate::error::{ReplayError, Result};
 use crate::observer::{Ignore, Observer, Start};
 use crate::options::ReplayOptions;
 use crate::report::{self, FileReport, Integrity, Topics};
-use crate::source::{Events, LogSource, Progress};
+use crate::source::{Events, LogSource, Pass, Progress};
 
 /// Events held while the source of motion is not decided yet.
 pub const LOOKAHEAD: usize = 4096;
@@ -254,7 +254,8 @@ pub fn replay_with_progress(
     observer: &mut dyn Observer,
     progress: Option<&dyn Progress>,
 ) -> Result<FileReport> {
-    let mut reader = source.events(&options.read, progress)?;
+    let source = &source.opened()?;
+    let mut reader = source.events(&options.read, progress, Pass::First)?;
     let mut buffer: Vec<Event> = Vec::new();
     let mut seen = Seen::default();
     let mut motion = None;
@@ -275,13 +276,15 @@ pub fn replay_with_progress(
             let Some(p) = motion else {
                 return Err(nothing_to_replay(&reader, options, seen));
             };
+            // What the second reading needs before it reads it: ω from the metadata.
+            let omega = reader.metadata().and_then(LogMetadata::omega);
+            reader = source.events(&options.read, progress, Pass::Again)?;
             if let Some(progress) = progress {
                 // The file is read a second time.
                 progress.again(source.size());
             }
-            reader = source.events(&options.read, progress)?;
             buffer.clear();
-            return run(source, options, observer, reader, buffer, p);
+            return run(source, options, observer, reader, buffer, p, omega);
         }
         let next = reader.next();
         check_strict(&reader, options)?;
@@ -296,7 +299,7 @@ pub fn replay_with_progress(
     let Some(motion) = motion else {
         return Err(nothing_to_replay(&reader, options, seen));
     };
-    run(source, options, observer, reader, buffer, motion)
+    run(source, options, observer, reader, buffer, motion, None)
 }
 
 fn run(
@@ -306,10 +309,12 @@ fn run(
     mut reader: Events<'_>,
     buffer: Vec<Event>,
     motion: Motion,
+    first_pass_omega: Option<usize>,
 ) -> Result<FileReport> {
     let omega = if motion.poses_only {
         let omega = options
             .omega
+            .or(first_pass_omega)
             .or_else(|| reader.metadata().and_then(|m| m.omega()));
         Some(omega.ok_or_else(|| {
             ReplayError::NothingToReplay(

@@ -1,8 +1,13 @@
 //! Where a log's bytes come from ([`LogSource`]: a file, bytes in memory, a stream the
 //! caller opens), and who is told how many were read ([`Progress`]).
+//!
+//! A file is opened once ([`open_file`]): a replay reads it through that one handle,
+//! and a second pass (when the first events do not decide the source of motion) rewinds
+//! it. A pipe, a terminal or a device cannot be rewound: such an input is read once, and
+//! a replay that would need a second pass says so ([`ReplayError::NotRewindable`]).
 
 use std::fs::File;
-use std::io::Read;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -34,8 +39,16 @@ impl std::fmt::Debug for Opener {
 /// Where a log's bytes come from.
 #[derive(Debug, Clone)]
 pub enum LogSource {
-    /// A file.
+    /// A file, opened once by the replay.
     Path(PathBuf),
+    /// A file the caller opened ([`open_file`]), read from where it stands (its start,
+    /// when just opened) and rewound for a second pass where it is a regular file.
+    File {
+        /// How the file is named in reports.
+        label: String,
+        /// The open file (shared: `&File` reads and seeks).
+        file: Arc<File>,
+    },
     /// Bytes in memory.
     Bytes(Arc<[u8]>),
     /// A stream, opened on demand.
@@ -62,6 +75,32 @@ pub fn refuse_directory(path: &Path, file: &File) -> Result<()> {
     Ok(())
 }
 
+/// Opens a log file for reading, refusing a directory.
+///
+/// # Errors
+/// [`ReplayError::Io`] when it cannot be opened, [`ReplayError::Directory`] for a
+/// directory.
+pub fn open_file(path: &Path) -> Result<File> {
+    let file = File::open(path).map_err(|source| ReplayError::Io {
+        what: format!("cannot open {}", path.display()),
+        source,
+    })?;
+    refuse_directory(path, &file)?;
+    Ok(file)
+}
+
+/// Whether `file` is a regular file (which can be read again from its start).
+pub fn rewindable(file: &File) -> bool {
+    file.metadata().is_ok_and(|m| m.is_file())
+}
+
+/// Which reading of a log: the first, or a second one from its start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Pass {
+    First,
+    Again,
+}
+
 /// The readers a replay's loop reads from.
 pub(crate) type Events<'p> = EventReader<Box<dyn Read + Send + 'p>>;
 
@@ -70,6 +109,7 @@ impl LogSource {
     pub fn label(&self) -> String {
         match self {
             LogSource::Path(p) => p.display().to_string(),
+            LogSource::File { label, .. } => label.clone(),
             LogSource::Bytes(_) => "<memory>".into(),
             LogSource::Stream(o) => o.label.clone(),
         }
@@ -79,23 +119,49 @@ impl LogSource {
     pub(crate) fn size(&self) -> u64 {
         match self {
             LogSource::Path(p) => std::fs::metadata(p).map(|m| m.len()).unwrap_or(0),
+            LogSource::File { file, .. } => file
+                .metadata()
+                .ok()
+                .filter(std::fs::Metadata::is_file)
+                .map_or(0, |m| m.len()),
             _ => 0,
         }
     }
 
-    /// The log's events from its start.
+    /// The source a replay reads: a [`LogSource::Path`] opened (once), the others as
+    /// they are.
+    pub(crate) fn opened(&self) -> Result<LogSource> {
+        Ok(match self {
+            LogSource::Path(p) => LogSource::File {
+                label: p.display().to_string(),
+                file: Arc::new(open_file(p)?),
+            },
+            other => other.clone(),
+        })
+    }
+
+    /// The log's events from its start (`Pass::Again`: a second time).
     pub(crate) fn events<'p>(
         &self,
         options: &ReadOptions,
         progress: Option<&'p dyn Progress>,
+        pass: Pass,
     ) -> Result<Events<'p>> {
         let input: Box<dyn Read + Send + 'p> = match self {
-            LogSource::Path(p) => {
-                let file = File::open(p).map_err(|source| ReplayError::Io {
-                    what: format!("cannot open {}", p.display()),
-                    source,
-                })?;
-                refuse_directory(p, &file)?;
+            LogSource::Path(_) => return self.opened()?.events(options, progress, pass),
+            LogSource::File { label, file } => {
+                if pass == Pass::Again {
+                    if !rewindable(file) {
+                        return Err(ReplayError::NotRewindable(label.clone()));
+                    }
+                    (&**file)
+                        .seek(SeekFrom::Start(0))
+                        .map_err(|source| ReplayError::Io {
+                            what: format!("cannot read {label} a second time"),
+                            source,
+                        })?;
+                }
+                let file = Shared(Arc::clone(file));
                 match progress {
                     Some(progress) => Box::new(Counting {
                         inner: file,
@@ -111,6 +177,15 @@ impl LogSource {
             })?,
         };
         Ok(EventReader::new(input, options)?)
+    }
+}
+
+/// An open file shared with its owner, read through `&File` (one offset for both).
+struct Shared(Arc<File>);
+
+impl Read for Shared {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        (&*self.0).read(buf)
     }
 }
 

@@ -7,7 +7,7 @@ use std::io::Write;
 use adp_log::{ChannelUse, EndReason, Ending, ReadReport};
 use anyhow::{Context, Result, bail};
 
-use adp_replay::source::refuse_directory;
+use adp_replay::source::open_file;
 use adp_replay::{Integrity, Outcome};
 
 use crate::cli::InspectArgs;
@@ -15,10 +15,9 @@ use crate::cli::InspectArgs;
 /// Runs the command.
 pub fn run(args: &InspectArgs) -> Result<Outcome> {
     let options = args.topics.read_options()?;
-    if let Ok(file) = std::fs::File::open(&args.file) {
-        refuse_directory(&args.file, &file)?;
-    }
-    let report = adp_log::inspect(&args.file, &options)
+    // Opened once (a named pipe cannot be opened twice).
+    let file = open_file(&args.file)?;
+    let report = adp_log::inspect_reader(file, &options)
         .with_context(|| format!("cannot inspect {}", args.file.display()))?;
     if let Some(Ending::EndedEarly(e)) = &report.ending {
         if matches!(e.reason, EndReason::Empty | EndReason::NotMcap { .. }) {

@@ -7,10 +7,11 @@
 
 use std::io::{BufWriter, Write};
 use std::path::Path;
+use std::sync::Arc;
 
 use adp_replay::{
     Configured, EpisodeReport, FileReport, GateChoice, LogDecisions, LogSource, Outcome,
-    ReplayOptions, Tee, replay_with_progress,
+    ReplayOptions, Tee, replay_with_progress, source,
 };
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
@@ -115,6 +116,14 @@ impl Outputs {
 fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcome> {
     let label = path.display().to_string();
     let format = args.output_format();
+    // Opened once: the replay, a second pass and the copy read this one handle.
+    let input = Arc::new(source::open_file(path).with_context(|| label.clone())?);
+    if args.write.is_some() && !source::rewindable(&input) {
+        bail!(
+            "--write copies the input after replaying it, so it needs a regular file: {label} \
+             is a pipe, a terminal or a device, which can be read once; save it to a file first"
+        );
+    }
     let mut outputs = Outputs::open(args)?;
     let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
     let mut plot = outputs.plot.as_ref().map(|_| PlotData::new());
@@ -126,7 +135,10 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             .with(&mut renderer)
             .with_some(plot.as_mut())
             .with_some(copy.as_mut());
-        let source = LogSource::Path(path.to_path_buf());
+        let source = LogSource::File {
+            label: label.clone(),
+            file: Arc::clone(&input),
+        };
         replay_with_progress(&source, options, &mut tee, bar.progress().as_deref())
     };
     bar.finish();
@@ -167,7 +179,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
         eprintln!("wrote {shown}");
     }
     if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
-        output::write_copy(path, pending, c.0)?;
+        output::write_copy(&input, pending, c.0)?;
     }
     if let Some(pending) = outputs.report.take() {
         output::write_reports(pending, &[options.report(&label, &report)])?;
