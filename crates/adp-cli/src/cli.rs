@@ -10,6 +10,13 @@ use adp_replay::ReplayError;
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use strum::VariantArray;
 
+/// The largest `--jobs` accepted; the threads started are capped lower still
+/// ([`ReplayArgs::threads`]).
+pub const MAX_JOBS: u64 = 4096;
+
+/// Worker threads per core at most.
+pub const JOBS_PER_CORE: usize = 4;
+
 /// The exit codes, shown in `--help` and in the project's CLI docs.
 pub const EXIT_CODES: &str = "\
 Exit codes:
@@ -64,6 +71,12 @@ pub struct TopicArgs {
     /// (e.g. `actions=data`, `pose=pose.position`); may be repeated.
     #[arg(long, value_name = "ROLE=PATH")]
     pub field: Vec<String>,
+    /// The most memory, in MiB, the reader holds besides the record it reads: events
+    /// waiting to be put in log-time order, schemas and channels (default 256); a log
+    /// that needs more is refused, naming the record that went over.
+    #[arg(long, value_name = "MIB", default_value_t = (adp_log::DEFAULT_MAX_MEMORY >> 20) as u64,
+          value_parser = clap::value_parser!(u64).range(1..=1 << 20))]
+    pub max_memory: u64,
 }
 
 impl TopicArgs {
@@ -76,6 +89,7 @@ impl TopicArgs {
             actions_topic: self.actions_topic.clone(),
             pose_topic: self.pose_topic.clone(),
             decision_topic: self.decision_topic.clone(),
+            max_memory: usize::try_from(self.max_memory << 20).unwrap_or(usize::MAX),
             ..ReadOptions::default()
         };
         for f in &self.field {
@@ -147,12 +161,32 @@ pub struct ReplayArgs {
     /// skipped; a file that could not be replayed gets a row with its error.
     #[arg(long, value_name = "FILE")]
     pub report: Option<PathBuf>,
-    /// Files replayed at once (default: one per core).
-    #[arg(long, short = 'j', value_name = "N")]
-    pub jobs: Option<usize>,
+    /// Files replayed at once (default: one per core; at most the number of files, and
+    /// at most 4 per core: more is capped, with a note).
+    #[arg(long, short = 'j', value_name = "N",
+          value_parser = clap::value_parser!(u64).range(1..=MAX_JOBS))]
+    pub jobs: Option<u64>,
 }
 
 impl ReplayArgs {
+    /// The worker threads of a several-file run, and a note when `--jobs` was capped:
+    /// `--jobs` (default one per core), at most one per file and [`JOBS_PER_CORE`] per
+    /// core.
+    pub fn threads(&self, cores: usize) -> (usize, Option<String>) {
+        let cores = cores.max(1);
+        let files = self.files.len().max(1);
+        let limit = cores.saturating_mul(JOBS_PER_CORE);
+        let asked = self
+            .jobs
+            .map_or(cores, |j| usize::try_from(j).unwrap_or(usize::MAX));
+        let note = (asked > limit).then(|| {
+            format!(
+                "note: --jobs {asked} capped at {limit} ({JOBS_PER_CORE} per core, {cores} cores)"
+            )
+        });
+        (asked.min(limit).min(files).max(1), note)
+    }
+
     /// The output format, with `--json` and `--csv` read as `--format json` and
     /// `--format csv`.
     pub fn output_format(&self) -> Format {
@@ -250,6 +284,41 @@ mod tests {
                 ..TopicArgs::default()
             };
             assert!(topics.read_options().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn jobs_are_capped_by_files_and_cores_and_absurd_values_refused() {
+        let parse = |files: usize, jobs: &str| {
+            let names: Vec<String> = (0..files).map(|i| format!("f{i}.mcap")).collect();
+            let mut argv = vec!["adp-cli".to_string(), "replay".into()];
+            argv.extend(names);
+            if !jobs.is_empty() {
+                argv.extend(["-j".into(), jobs.into()]);
+            }
+            Cli::try_parse_from(argv).map(|c| match c.command {
+                Command::Replay(r) => r,
+                Command::Inspect(_) => unreachable!(),
+            })
+        };
+        for absurd in ["0", "100000", "18446744073709551615", "-1"] {
+            assert!(parse(2, absurd).is_err(), "-j {absurd}");
+        }
+        // (files, -j, cores) -> threads, capped with a note
+        for (files, jobs, cores, threads, noted) in [
+            (2, "", 8, 2, false),
+            (20, "", 8, 8, false),
+            (20, "4096", 2, 8, true),
+            (2, "4096", 2, 2, true),
+            (20, "3", 2, 3, false),
+            (1, "1", 0, 1, false),
+        ] {
+            let (t, note) = parse(files, jobs).unwrap().threads(cores);
+            assert_eq!(
+                (t, note.is_some()),
+                (threads, noted),
+                "{files} {jobs} {cores}"
+            );
         }
     }
 

@@ -392,3 +392,54 @@ fn a_huge_logged_window_number_is_audited_in_bounded_memory() {
         assert!(started.elapsed() < Duration::from_secs(30));
     }
 }
+
+#[test]
+fn absurd_job_counts_are_refused_and_large_ones_capped() {
+    let dir = TempDir::new("jobs");
+    let a = log_file(&dir, "a.mcap");
+    let b = log_file(&dir, "b.mcap");
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    for absurd in ["100000", "18446744073709551615", "0"] {
+        let r = run(["replay", a, b, "-j", absurd]);
+        assert_eq!(r.code, 2, "-j {absurd}: {}", r.stderr);
+        assert!(r.stderr.contains("--jobs"), "{}", r.stderr);
+    }
+    // The largest accepted: two files take two threads, and the run ends.
+    let r = run(["replay", a, b, "-j", "4096", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(json_lines(&r.stdout).len(), 2 * 10);
+}
+
+#[test]
+fn a_log_over_the_memory_budget_is_refused_naming_the_record() {
+    use std::collections::BTreeMap;
+    let dir = TempDir::new("budget");
+    // 100 channels with 64 KiB topic names: 12.5 MiB held, over a 4 MiB budget.
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .create(std::io::Cursor::new(Vec::new()))
+        .unwrap();
+    for i in 0..100 {
+        let topic = format!("/{i:03}{}", "t".repeat(64 << 10));
+        w.add_channel(0, &topic, "json", &BTreeMap::new()).unwrap();
+    }
+    w.finish().unwrap();
+    let f = dir.file("topics.mcap", &w.into_inner().into_inner());
+    let f = f.to_str().unwrap();
+    for args in [
+        &["replay", f, "--max-memory", "4"][..],
+        &["inspect", f, "--max-memory", "4"],
+    ] {
+        let r = run(args);
+        assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
+        assert!(r.stderr.contains("channel record id"), "{}", r.stderr);
+        assert!(r.stderr.contains("memory budget of 4 MiB"), "{}", r.stderr);
+        assert_eq!(r.stderr.lines().count(), 1, "{}", r.stderr);
+    }
+    // Within a budget that holds it, it is read (and has nothing to replay).
+    let r = run(["inspect", f, "--max-memory", "64"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    for absurd in ["0", "99999999999"] {
+        assert_eq!(run(["replay", f, "--max-memory", absurd]).code, 2);
+    }
+}

@@ -52,6 +52,10 @@ pub enum Error {
         /// What is wrong with it.
         message: String,
     },
+    /// Reading a log would hold more than [`ReadOptions::max_memory`](crate::ReadOptions)
+    /// bytes: which record went over.
+    #[error("{0}")]
+    OverBudget(String),
     /// The writer was used after [`EpisodeWriter::finish`](crate::EpisodeWriter::finish) or
     /// after an earlier write failed.
     #[error("the writer is closed: {0}")]

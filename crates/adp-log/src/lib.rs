@@ -75,7 +75,9 @@ pub use event::{
     PoseEvent,
 };
 pub use format::FORMAT_VERSION;
-pub use reader::{EventReader, ReadOptions, inspect, inspect_reader, read_events};
+pub use reader::{
+    DEFAULT_MAX_MEMORY, EventReader, ReadOptions, inspect, inspect_reader, read_events,
+};
 pub use report::{ChannelReport, ChannelUse, EventCounts, MAX_CAUSES, ReadReport, Undecodable};
 pub use walk::{Damage, EndReason, EndedEarly, Ending};
 pub use window::{

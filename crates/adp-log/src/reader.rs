@@ -41,7 +41,15 @@ pub struct ReadOptions {
     pub max_record_bytes: usize,
     /// Bytes asked of the input per read (default 256 KiB).
     pub read_size: usize,
+    /// The most bytes the reader holds besides the record it reads (default 256 MiB,
+    /// [`DEFAULT_MAX_MEMORY`]): events waiting to be put in log-time order, schemas and
+    /// channels. Past it the reader stops and [`EventReader::over_budget`] says which
+    /// record went over.
+    pub max_memory: usize,
 }
+
+/// The reader's default byte budget ([`ReadOptions::max_memory`]): 256 MiB.
+pub const DEFAULT_MAX_MEMORY: usize = 256 << 20;
 
 impl Default for ReadOptions {
     fn default() -> Self {
@@ -54,6 +62,7 @@ impl Default for ReadOptions {
             reorder_window: 32 * 1024,
             max_record_bytes: 256 << 20,
             read_size: 256 << 10,
+            max_memory: DEFAULT_MAX_MEMORY,
         }
     }
 }
@@ -88,6 +97,14 @@ impl ReadOptions {
 impl Timed for Event {
     fn time(&self) -> u64 {
         self.log_time()
+    }
+
+    fn bytes(&self) -> usize {
+        let actions = match self {
+            Event::Chunk(c) => std::mem::size_of_val(c.actions.as_slice()),
+            _ => 0,
+        };
+        std::mem::size_of::<Event>() + actions
     }
 }
 
@@ -125,6 +142,12 @@ struct EventSink {
     declared: BTreeMap<u16, u64>,
     unknown_channel_messages: u64,
     notes: Vec<String>,
+    /// [`ReadOptions::max_memory`].
+    budget: usize,
+    /// Bytes of the schemas and channels held.
+    held: usize,
+    /// Which record went over the budget, once one has.
+    over_budget: Option<String>,
 }
 
 /// A decoder's message without its trailing ` at line L column C`, so that messages failing
@@ -145,11 +168,19 @@ fn without_position(message: &str) -> &str {
     }
 }
 
+/// A name as a message shows it: at most 80 characters.
+fn short(name: &str) -> String {
+    match name.char_indices().nth(80) {
+        Some((at, _)) => format!("{}… ({} bytes)", &name[..at], name.len()),
+        None => name.to_string(),
+    }
+}
+
 const MAX_DAMAGE_ENTRIES: usize = 1000;
 const MAX_NOTES: usize = 100;
 
 impl EventSink {
-    fn new(overrides: Overrides, window: usize) -> Self {
+    fn new(overrides: Overrides, window: usize, budget: usize) -> Self {
         EventSink {
             overrides,
             schemas: HashMap::new(),
@@ -171,7 +202,38 @@ impl EventSink {
             declared: BTreeMap::new(),
             unknown_channel_messages: 0,
             notes: Vec::new(),
+            budget,
+            held: 0,
+            over_budget: None,
         }
+    }
+
+    /// Counts `bytes` more held for `what` (a record, named), and stops the reader when
+    /// that goes over the budget.
+    fn hold(&mut self, bytes: usize, what: impl FnOnce() -> String) -> bool {
+        self.held = self.held.saturating_add(bytes);
+        self.check_budget(what)
+    }
+
+    /// Whether what is held fits the budget; if not, says which record went over.
+    fn check_budget(&mut self, what: impl FnOnce() -> String) -> bool {
+        let total = self.held.saturating_add(self.reorder.held_bytes);
+        if total <= self.budget {
+            return true;
+        }
+        if self.over_budget.is_none() {
+            self.over_budget = Some(format!(
+                "{} goes over the reader's memory budget of {} MiB ({} bytes held: {} of \
+                 schemas and channels, {} of events waiting to be put in log-time order); \
+                 raise it with --max-memory MIB if the log is meant to be so",
+                what(),
+                self.budget >> 20,
+                total,
+                self.held,
+                self.reorder.held_bytes
+            ));
+        }
+        false
     }
 
     fn note(&mut self, n: String) {
@@ -259,6 +321,16 @@ impl Sink for EventSink {
                 self.note(n);
             }
             None => {
+                let bytes = name.len() + encoding.len() + data.len();
+                if !self.hold(bytes, || {
+                    format!(
+                        "schema record id {id} ({}, {} bytes)",
+                        short(name),
+                        data.len()
+                    )
+                }) {
+                    return;
+                }
                 self.schemas.insert(
                     id,
                     SchemaInfo {
@@ -280,6 +352,17 @@ impl Sink for EventSink {
                 );
                 self.note(n);
             }
+            return;
+        }
+        let bytes = 2 * (c.topic.len() + c.message_encoding.len())
+            + c.metadata
+                .iter()
+                .map(|(k, v)| k.len() + v.len())
+                .sum::<usize>()
+            + std::mem::size_of::<ChannelState>();
+        if !self.hold(bytes, || {
+            format!("channel record id {} (topic {})", c.id, short(&c.topic))
+        }) {
             return;
         }
         let schema = match c.schema_id {
@@ -358,6 +441,9 @@ impl Sink for EventSink {
     }
 
     fn message(&mut self, h: &MessageHeader, data: &[u8]) {
+        if self.over_budget.is_some() {
+            return;
+        }
         let t = h.log_time;
         self.time_range = Some(match self.time_range {
             None => (t, t),
@@ -377,7 +463,22 @@ impl Sink for EventSink {
         match decoder.decode(t, data, &mut self.conventions, &mut self.conventions_done) {
             Ok(event) => {
                 ch.report.decoded += 1;
+                let actions = match &event {
+                    Event::Chunk(c) => Some(c.actions.len()),
+                    _ => None,
+                };
                 self.reorder.push(event);
+                if self.held.saturating_add(self.reorder.held_bytes) > self.budget {
+                    let topic = short(&self.channels[i].report.topic);
+                    let kind = match (actions, role) {
+                        (Some(n), _) => format!("an action chunk of {n} actions"),
+                        (None, Role::Poses) => "a pose".into(),
+                        (None, _) => "a decision".into(),
+                    };
+                    self.check_budget(|| {
+                        format!("the message on {topic} at log time {t} ns ({kind})")
+                    });
+                }
             }
             Err(e) => {
                 ch.report.errors += 1;
@@ -487,7 +588,11 @@ impl<R: Read> EventReader<R> {
     pub fn new(input: R, options: &ReadOptions) -> Result<Self> {
         Ok(EventReader {
             walker: Walker::new(input, options.walk_options()?),
-            sink: EventSink::new(options.overrides()?, options.reorder_window),
+            sink: EventSink::new(
+                options.overrides()?,
+                options.reorder_window,
+                options.max_memory,
+            ),
             done: false,
         })
     }
@@ -501,6 +606,12 @@ impl<R: Read> EventReader<R> {
     /// The first cause of [`undecodable`](Self::undecodable) messages, if any.
     pub fn first_undecodable(&self) -> Option<&Undecodable> {
         self.sink.undecodable.first()
+    }
+
+    /// Which record went over [`ReadOptions::max_memory`], if one did: the reader
+    /// stopped there (and dropped what it held), so the events read are not the log's.
+    pub fn over_budget(&self) -> Option<&str> {
+        self.sink.over_budget.as_deref()
     }
 
     /// The episode's metadata as read so far.
@@ -563,6 +674,11 @@ impl<R: Read> Iterator for EventReader<R> {
 
     fn next(&mut self) -> Option<Event> {
         loop {
+            if self.sink.over_budget.is_some() {
+                self.done = true;
+                self.sink.reorder.clear();
+                return None;
+            }
             if let Some(e) = self.sink.pop() {
                 return Some(e);
             }
@@ -591,15 +707,21 @@ pub fn read_events(
 /// its schema, encoding, message count and whether replay can use it (and if not why),
 /// the metadata, and how the file ended. What `adp-cli inspect` renders.
 pub fn inspect(path: impl AsRef<Path>, options: &ReadOptions) -> Result<ReadReport> {
-    let mut reader = EventReader::open(path, options)?;
-    for _ in reader.by_ref() {}
-    Ok(reader.report())
+    let path = path.as_ref();
+    let file = File::open(path).map_err(|source| Error::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    inspect_reader(file, options)
 }
 
 /// [`inspect`] over any byte stream.
 pub fn inspect_reader<R: Read>(input: R, options: &ReadOptions) -> Result<ReadReport> {
     let mut reader = EventReader::new(input, options)?;
     for _ in reader.by_ref() {}
+    if let Some(why) = reader.over_budget() {
+        return Err(Error::OverBudget(why.to_string()));
+    }
     Ok(reader.report())
 }
 

@@ -3,9 +3,13 @@
 
 use std::collections::VecDeque;
 
-/// Something with a log time.
+/// Something with a log time, and the bytes it holds.
 pub(crate) trait Timed {
     fn time(&self) -> u64;
+    /// The heap and inline bytes the item holds while it waits (for the byte budget).
+    fn bytes(&self) -> usize {
+        std::mem::size_of_val(self)
+    }
 }
 
 /// Puts items into log-time order within a bounded window.
@@ -24,6 +28,8 @@ pub(crate) struct Reorder<T> {
     disordered: bool,
     chunk_min: Option<u64>,
     last: Option<u64>,
+    /// The bytes of the items waiting ([`Timed::bytes`]).
+    pub held_bytes: usize,
     pub out_of_order: u64,
 }
 
@@ -37,6 +43,7 @@ impl<T: Timed> Reorder<T> {
             disordered: false,
             chunk_min: None,
             last: None,
+            held_bytes: 0,
             out_of_order: 0,
         }
     }
@@ -55,6 +62,7 @@ impl<T: Timed> Reorder<T> {
 
     pub fn push(&mut self, item: T) {
         let t = item.time();
+        self.held_bytes += item.bytes();
         let in_order = self.pending.back().is_none_or(|b| b.time() <= t);
         if in_order {
             self.pending.push_back(item);
@@ -87,6 +95,13 @@ impl<T: Timed> Reorder<T> {
         self.released = self.pending.len();
     }
 
+    /// Drops every item (the reader stops: over its byte budget).
+    pub fn clear(&mut self) {
+        self.pending = VecDeque::new();
+        self.released = 0;
+        self.held_bytes = 0;
+    }
+
     fn sort(&mut self) {
         if self.disordered {
             self.disordered = false;
@@ -109,6 +124,7 @@ impl<T: Timed> Reorder<T> {
         }
         let item = self.pending.pop_front()?;
         self.released -= 1;
+        self.held_bytes = self.held_bytes.saturating_sub(item.bytes());
         let t = item.time();
         if self.last.is_some_and(|l| t < l) {
             self.out_of_order += 1;

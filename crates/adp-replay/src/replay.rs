@@ -133,8 +133,14 @@ fn first_decode_error(reader: &Events<'_>, poses: bool) -> String {
         .unwrap_or_default()
 }
 
-/// With [`ReplayOptions::strict`]: an error at the first undecodable message read so far.
+/// An error when the reader went over its byte budget; with [`ReplayOptions::strict`],
+/// at the first undecodable message read so far.
 fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
+    if let Some(why) = reader.over_budget() {
+        return Err(ReplayError::Log(adp_log::Error::OverBudget(
+            why.to_string(),
+        )));
+    }
     if !options.strict || reader.undecodable() == 0 {
         return Ok(());
     }

@@ -213,13 +213,15 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         .sum();
     let bar = Bar::over(total);
     let progress = bar.progress();
-    let pool = {
-        let mut b = rayon::ThreadPoolBuilder::new();
-        if let Some(j) = args.jobs {
-            b = b.num_threads(j.max(1));
-        }
-        b.build().context("cannot start worker threads")?
-    };
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let (threads, note) = args.threads(cores);
+    if let Some(note) = note {
+        eprintln!("{note}");
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start worker threads")?;
     let done: Vec<Done> = pool.install(|| {
         args.files
             .par_iter()
