@@ -34,7 +34,8 @@ pub struct ReadOptions {
     pub pose_field: Option<String>,
     /// Read logged decisions from this topic.
     pub decision_topic: Option<String>,
-    /// How many events may wait to be put in log-time order (default 32768).
+    /// How many events may wait to be put in log-time order (default 2²⁰; the byte
+    /// budget, [`max_memory`](Self::max_memory), bounds them too).
     pub reorder_window: usize,
     /// The largest record (a whole chunk included) the reader accepts, in bytes (default
     /// 256 MiB); a longer one is taken for a damaged length.
@@ -59,7 +60,7 @@ impl Default for ReadOptions {
             pose_topic: None,
             pose_field: None,
             decision_topic: None,
-            reorder_window: 32 * 1024,
+            reorder_window: 1 << 20,
             max_record_bytes: 256 << 20,
             read_size: 256 << 10,
             max_memory: DEFAULT_MAX_MEMORY,
@@ -148,6 +149,11 @@ struct EventSink {
     held: usize,
     /// Which record went over the budget, once one has.
     over_budget: Option<String>,
+    /// The latest log time of a chunk or pose handed out.
+    last_input: Option<u64>,
+    /// The first chunk or pose handed out before one already handed out: `(its time,
+    /// the later time already handed out)`.
+    input_out_of_order: Option<(u64, u64)>,
 }
 
 /// A decoder's message without its trailing ` at line L column C`, so that messages failing
@@ -205,6 +211,8 @@ impl EventSink {
             budget,
             held: 0,
             over_budget: None,
+            last_input: None,
+            input_out_of_order: None,
         }
     }
 
@@ -289,6 +297,15 @@ impl EventSink {
 
     fn pop(&mut self) -> Option<Event> {
         let e = self.reorder.pop()?;
+        if !matches!(e, Event::Decision(_)) {
+            let t = e.log_time();
+            match self.last_input {
+                Some(last) if t < last => {
+                    self.input_out_of_order.get_or_insert((t, last));
+                }
+                _ => self.last_input = Some(t),
+            }
+        }
         match &e {
             // An undecodable chunk is counted with its channel's errors.
             Event::Chunk(c) if c.actions.is_empty() => {}
@@ -612,6 +629,13 @@ impl<R: Read> EventReader<R> {
     /// stopped there (and dropped what it held), so the events read are not the log's.
     pub fn over_budget(&self) -> Option<&str> {
         self.sink.over_budget.as_deref()
+    }
+
+    /// The first action chunk or pose that came out of log-time order, if one did: `(its
+    /// log time, the later time of one handed out before it)`. The gate's windows need
+    /// inputs in order (decisions may come in any order: the audit pairs them by window).
+    pub fn input_out_of_order(&self) -> Option<(u64, u64)> {
+        self.sink.input_out_of_order
     }
 
     /// The episode's metadata as read so far.

@@ -352,8 +352,11 @@ impl Audit {
     pub const KEEP: usize = 10_000;
 
     /// Unmatched replayed decisions held while waiting for their logged counterparts; past
-    /// this many, the oldest is settled as if the log had ended (memory stays bounded).
-    pub const PENDING: usize = 1 << 16;
+    /// this many, the oldest is settled as if the log had ended (memory stays bounded:
+    /// about 128 MiB). 2²⁰ windows (about 6 days of 8-step chunks at 15 Hz), so that a log
+    /// whose decisions are all stored after its chunks and poses (one chunk at the end of
+    /// the file) still pairs every window with its logged decision.
+    pub const PENDING: usize = 1 << 20;
 
     /// An audit with a δ tolerance.
     pub fn new(tolerance: Tolerance) -> Self {

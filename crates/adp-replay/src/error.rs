@@ -60,6 +60,10 @@ pub enum ReplayError {
     /// length for a log of poses only, no chunk that decodes, or no window that closed.
     #[error("{0}")]
     NothingToReplay(String),
+    /// An action chunk or a pose came out of log-time order: the log's chunks overlap in
+    /// time more than the reader holds, and replaying on would cut different windows.
+    #[error("{0}")]
+    OutOfOrder(String),
     /// The log needs a second reading (its first events do not decide the source of
     /// motion) and its input cannot be read again (a pipe, a terminal, a device).
     #[error(

@@ -133,12 +133,23 @@ fn first_decode_error(reader: &Events<'_>, poses: bool) -> String {
         .unwrap_or_default()
 }
 
-/// An error when the reader went over its byte budget; with [`ReplayOptions::strict`],
+/// An error when the reader went over its byte budget or handed out an input out of
+/// log-time order; with [`ReplayOptions::strict`],
 /// at the first undecodable message read so far.
 fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
     if let Some(why) = reader.over_budget() {
         return Err(ReplayError::Log(adp_log::Error::OverBudget(
             why.to_string(),
+        )));
+    }
+    if let Some((t, later)) = reader.input_out_of_order() {
+        return Err(ReplayError::OutOfOrder(format!(
+            "the log cannot be replayed in log-time order: an input at log time {t} ns came \
+             after one at {later} ns had been replayed (its chunks overlap in time more \
+             than the reader holds: {} events or {} MiB); raise --max-memory, or rewrite \
+             the log in time order",
+            options.read.reorder_window,
+            options.read.max_memory >> 20
         )));
     }
     if !options.strict || reader.undecodable() == 0 {
