@@ -258,3 +258,49 @@ fn a_single_input_that_cannot_be_replayed_still_writes_its_row() {
         );
     }
 }
+
+/// The `mcap  profile …, library …` line `inspect` prints.
+fn header_line(path: &Path) -> String {
+    let r = run(["inspect", s(path)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    r.stdout
+        .lines()
+        .find(|l| l.starts_with("mcap "))
+        .unwrap()
+        .to_string()
+}
+
+#[test]
+fn the_annotated_copy_keeps_the_inputs_profile_and_library() {
+    let dir = TempDir::new("out-header");
+    let e = episode(23, 10, 8);
+    // A ROS 2 log (profile ros2), and the project's JSON log rewritten under another
+    // writer's name (no profile).
+    let json = json_log(&e, &JsonLog::default());
+    let mut w = mcap::WriteOptions::new()
+        .profile("")
+        .library("rosbag2 jazzy")
+        .create(std::io::Cursor::new(Vec::new()))
+        .unwrap();
+    for m in mcap::MessageStream::new(&json).unwrap() {
+        w.write(&m.unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    let relabelled = w.into_inner().into_inner();
+    for (name, bytes, header) in [
+        ("ros2.mcap", cdr_log(&e), "profile ros2"),
+        (
+            "relabelled.mcap",
+            relabelled,
+            "profile (none), library rosbag2 jazzy",
+        ),
+    ] {
+        let input = dir.file(name, &bytes);
+        let out = dir.path(&format!("out-{name}"));
+        let r = run(["replay", s(&input), "--write", s(&out)]);
+        assert_eq!(r.code, 0, "{name}: {}", r.stderr);
+        let want = header_line(&input);
+        assert!(want.contains(header), "{name}: {want}");
+        assert_eq!(header_line(&out), want, "{name}");
+    }
+}

@@ -1,5 +1,6 @@
 //! Copying a log: [`copy_with_decisions`] copies every record of any MCAP log and adds
-//! decision messages, in log-time order (what `adp-cli replay --write` uses).
+//! decision messages, in log-time order (what `adp-cli replay --write` uses). The copy's
+//! header keeps the input's profile and library (a `ros2` log stays a `ros2` log).
 
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, Write};
@@ -71,8 +72,39 @@ impl Timed for RawMessage {
     }
 }
 
+/// The output: waiting for the input's header (whose profile and library it keeps), then
+/// open.
+enum Output<W: Write + Seek> {
+    Waiting(W, mcap::WriteOptions),
+    Open(Box<mcap::Writer<W>>),
+    /// Only while [`open`] swaps the two.
+    Gone,
+}
+
+/// The output's writer, opened now (with `profile` and `library`, or the writer's own
+/// library when the input's header was not read) if it is not yet.
+fn open<'o, W: Write + Seek>(
+    out: &'o mut Output<W>,
+    header: Option<(&str, &str)>,
+) -> Result<&'o mut mcap::Writer<W>> {
+    if let Output::Waiting(..) = out {
+        let Output::Waiting(w, options) = std::mem::replace(out, Output::Gone) else {
+            unreachable!("matched above")
+        };
+        let options = match header {
+            Some((profile, library)) => options.profile(profile).library(library),
+            None => options,
+        };
+        *out = Output::Open(Box::new(options.create(w)?));
+    }
+    match out {
+        Output::Open(w) => Ok(w),
+        _ => Err(Error::Closed("the copy's output could not be created")),
+    }
+}
+
 struct CopySink<W: Write + Seek> {
-    out: mcap::Writer<W>,
+    out: Output<W>,
     schema_ids: BTreeMap<u16, u16>,
     channel_ids: BTreeMap<u16, u16>,
     reorder: Reorder<RawMessage>,
@@ -99,14 +131,17 @@ impl<W: Write + Seek> CopySink<W> {
         if let Some(c) = self.decision_channel {
             return Ok(c);
         }
-        let id = self.out.add_schema(
+        let id = open(&mut self.out, None)?.add_schema(
             GATE_DECISION_SCHEMA,
             "jsonschema",
             GATE_DECISION_JSONSCHEMA.as_bytes(),
         )?;
-        let c = self
-            .out
-            .add_channel(id, &self.decision_topic, "json", &BTreeMap::new())?;
+        let c = open(&mut self.out, None)?.add_channel(
+            id,
+            &self.decision_topic,
+            "json",
+            &BTreeMap::new(),
+        )?;
         self.decision_channel = Some(c);
         Ok(c)
     }
@@ -132,7 +167,9 @@ impl<W: Write + Seek> CopySink<W> {
                 publish_time: d.log_time,
             };
             self.decision_seq = self.decision_seq.wrapping_add(1);
-            if let Err(e) = self.out.write_to_known_channel(&header, &self.buf) {
+            let written = open(&mut self.out, None)
+                .and_then(|w| Ok(w.write_to_known_channel(&header, &self.buf)?));
+            if let Err(e) = written {
                 self.fail(e);
                 return;
             }
@@ -152,7 +189,9 @@ impl<W: Write + Seek> CopySink<W> {
                 log_time: m.log_time,
                 publish_time: m.publish_time,
             };
-            match self.out.write_to_known_channel(&header, &m.data) {
+            let written = open(&mut self.out, None)
+                .and_then(|w| Ok(w.write_to_known_channel(&header, &m.data)?));
+            match written {
                 Ok(()) => self.report_counts.0 += 1,
                 Err(e) => self.fail(e),
             }
@@ -161,11 +200,17 @@ impl<W: Write + Seek> CopySink<W> {
 }
 
 impl<W: Write + Seek> Sink for CopySink<W> {
+    fn header(&mut self, profile: &str, library: &str) {
+        if let Err(e) = open(&mut self.out, Some((profile, library))) {
+            self.fail(e);
+        }
+    }
+
     fn schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]) {
         if id == 0 || self.schema_ids.contains_key(&id) {
             return;
         }
-        match self.out.add_schema(name, encoding, data) {
+        match open(&mut self.out, None).and_then(|w| Ok(w.add_schema(name, encoding, data)?)) {
             Ok(out) => {
                 self.schema_ids.insert(id, out);
             }
@@ -184,10 +229,9 @@ impl<W: Write + Seek> Sink for CopySink<W> {
                 None => return, // its schema was never defined: nothing can read it
             },
         };
-        match self
-            .out
-            .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
-        {
+        let added = open(&mut self.out, None)
+            .and_then(|w| Ok(w.add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)?));
+        match added {
             Ok(out) => {
                 self.channel_ids.insert(c.id, out);
                 self.report_counts.2 += 1;
@@ -212,7 +256,7 @@ impl<W: Write + Seek> Sink for CopySink<W> {
     }
 
     fn metadata(&mut self, m: records::Metadata) {
-        match self.out.write_metadata(&m) {
+        match open(&mut self.out, None).and_then(|w| Ok(w.write_metadata(&m)?)) {
             Ok(()) => self.report_counts.3 += 1,
             Err(e) => self.fail(e),
         }
@@ -226,7 +270,7 @@ impl<W: Write + Seek> Sink for CopySink<W> {
             media_type: h.media_type.clone(),
             data: std::borrow::Cow::Borrowed(data),
         };
-        match self.out.attach(&a) {
+        match open(&mut self.out, None).and_then(|w| Ok(w.attach(&a)?)) {
             Ok(()) => self.report_counts.3 += 1,
             Err(e) => self.fail(e),
         }
@@ -261,7 +305,7 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
     decisions: impl IntoIterator<Item = DecisionEvent>,
     options: &CopyOptions,
 ) -> Result<(W, CopyReport)> {
-    let out = options.writer.mcap()?.create(output)?;
+    let out = Output::Waiting(output, options.writer.mcap()?);
     let mut decisions: Vec<DecisionEvent> = decisions.into_iter().collect();
     decisions.sort_by_key(|d| d.log_time);
     let mut sink = CopySink {
@@ -290,8 +334,12 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
     if let Some(e) = sink.error.take() {
         return Err(e);
     }
-    sink.out.finish()?;
-    let mut output = sink.out.into_inner();
+    let out = open(&mut sink.out, None)?;
+    out.finish()?;
+    let Output::Open(out) = sink.out else {
+        unreachable!("opened above")
+    };
+    let mut output = (*out).into_inner();
     output.flush()?;
     let ending = walker.ending().cloned().unwrap_or(Ending::Complete);
     let (messages, decisions, channels, other_records) = sink.report_counts;
