@@ -67,7 +67,8 @@ where
         // A reader that went away (`adp-cli replay … | head`) is not an error.
         Err(e) if broken_pipe(&e) => 0,
         Err(e) => {
-            eprintln!("Error: {e:#}");
+            let line = format!("Error: {e:#}");
+            eprintln!("{}", crate::render::text::escape_lines(&line));
             2
         }
     }

@@ -422,7 +422,8 @@ pub fn write_copy(input: &File, mut pending: Pending, decisions: Vec<DecisionEve
             .with_context(|| format!("cannot write {shown}"))?;
     pending.commit_with(Some(file))?;
     eprintln!(
-        "wrote {shown}: {} messages copied, {} replayed decisions on {}",
+        "wrote {}: {} messages copied, {} replayed decisions on {}",
+        crate::render::text::escape(&shown),
         report.messages,
         report.decisions,
         CopyOptions::default().decision_topic

@@ -11,6 +11,7 @@ use adp_replay::source::open_file;
 use adp_replay::{Integrity, Outcome};
 
 use crate::cli::InspectArgs;
+use crate::render::text::{escape, escape_lines};
 
 /// Runs the command.
 pub fn run(args: &InspectArgs) -> Result<Outcome> {
@@ -29,22 +30,25 @@ pub fn run(args: &InspectArgs) -> Result<Outcome> {
         serde_json::to_writer_pretty(&mut out, &report)?;
         writeln!(out)?;
     } else {
-        out.write_all(render(&args.file.display().to_string(), &report).as_bytes())?;
+        let text = render(&args.file.display().to_string(), &report);
+        out.write_all(escape_lines(&text).as_bytes())?;
     }
     out.flush()?;
     Ok(match Integrity::of_report(&report) {
         Integrity::Damaged(why) => {
-            eprintln!("warning: {}: {why}", args.file.display());
+            let line = format!("warning: {}: {why}", args.file.display());
+            eprintln!("{}", escape_lines(&line));
             Outcome::Damaged
         }
         _ => Outcome::Success,
     })
 }
 
-/// The report as text.
+/// The report as text, every name and value from the log escaped
+/// ([`escape`]: control characters, newlines included, never reach the terminal).
 pub fn render(label: &str, r: &ReadReport) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "file      {label}");
+    let _ = writeln!(s, "file      {}", escape(label));
     let profile = if r.profile.is_empty() {
         "(none)"
     } else {
@@ -55,7 +59,12 @@ pub fn render(label: &str, r: &ReadReport) -> String {
     } else {
         &r.library
     };
-    let _ = writeln!(s, "mcap      profile {profile}, library {library}");
+    let _ = writeln!(
+        s,
+        "mcap      profile {}, library {}",
+        escape(profile),
+        escape(library)
+    );
     let _ = writeln!(
         s,
         "read      {} bytes, {}",
@@ -91,7 +100,7 @@ pub fn render(label: &str, r: &ReadReport) -> String {
                 } else {
                     v.clone()
                 };
-                format!("{k}={v}")
+                format!("{}={}", escape(k), escape(&v))
             })
             .collect();
         let _ = writeln!(
@@ -102,21 +111,25 @@ pub fn render(label: &str, r: &ReadReport) -> String {
         );
     }
     if !r.other_metadata.is_empty() {
-        let _ = writeln!(s, "other     metadata {}", r.other_metadata.join(", "));
+        let _ = writeln!(
+            s,
+            "other     metadata {}",
+            escape(&r.other_metadata.join(", "))
+        );
     }
     if r.conventions.frame.is_some() || r.conventions.rotation.is_some() {
         let _ = writeln!(
             s,
             "chunks    frame {}, rotation {}",
-            r.conventions.frame.as_deref().unwrap_or("?"),
-            r.conventions.rotation.as_deref().unwrap_or("?")
+            escape(r.conventions.frame.as_deref().unwrap_or("?")),
+            escape(r.conventions.rotation.as_deref().unwrap_or("?"))
         );
     }
     let _ = writeln!(s, "\nchannels  {}", r.channels.len());
     let topic_w = r
         .channels
         .iter()
-        .map(|c| c.topic.chars().count())
+        .map(|c| escape(&c.topic).chars().count())
         .max()
         .unwrap_or(5)
         .clamp(5, 40);
@@ -142,12 +155,12 @@ pub fn render(label: &str, r: &ReadReport) -> String {
                         " ({} of {} could not be decoded: {})",
                         c.errors,
                         c.messages,
-                        c.first_error.as_deref().unwrap_or("?")
+                        escape(c.first_error.as_deref().unwrap_or("?"))
                     );
                 }
                 u
             }
-            ChannelUse::NotUsed(why) => format!("not used: {why}"),
+            ChannelUse::NotUsed(why) => format!("not used: {}", escape(why)),
         };
         let count = match c.declared_messages {
             Some(d) if d != c.messages => format!("{} of {d}", c.messages),
@@ -157,7 +170,7 @@ pub fn render(label: &str, r: &ReadReport) -> String {
             s,
             "{:>4}  {:<topic_w$}  {:<schema_w$}  {:>8}  {usage}",
             c.id,
-            c.topic,
+            escape(&c.topic),
             schema(c),
             count
         );
@@ -165,7 +178,7 @@ pub fn render(label: &str, r: &ReadReport) -> String {
     if !r.damaged.is_empty() {
         let _ = writeln!(s, "\ndamaged   {} part(s) skipped", r.damaged.len());
         for d in r.damaged.iter().take(20) {
-            let _ = writeln!(s, "  {d}");
+            let _ = writeln!(s, "  {}", escape(&d.to_string()));
         }
     }
     if r.out_of_order > 0 {
@@ -176,13 +189,13 @@ pub fn render(label: &str, r: &ReadReport) -> String {
         );
     }
     for n in &r.notes {
-        let _ = writeln!(s, "note      {n}");
+        let _ = writeln!(s, "note      {}", escape(n));
     }
     let _ = writeln!(
         s,
         "\nreplay    {}",
         match r.no_events_reason() {
-            Some(why) => format!("nothing to replay: {why}"),
+            Some(why) => format!("nothing to replay: {}", escape(&why)),
             None if r.events.chunks + r.events.poses == 0 =>
                 "nothing to replay: the log holds decisions but no chunks or poses".into(),
             None => {
@@ -201,9 +214,10 @@ pub fn render(label: &str, r: &ReadReport) -> String {
 }
 
 fn schema(c: &adp_log::ChannelReport) -> String {
-    match (&c.schema_name, &c.schema_encoding) {
+    let text = match (&c.schema_name, &c.schema_encoding) {
         (Some(n), Some(e)) if !e.is_empty() => format!("{n} ({e}, {})", c.message_encoding),
         (Some(n), _) => format!("{n} ({})", c.message_encoding),
         (None, _) => format!("(none) ({})", c.message_encoding),
-    }
+    };
+    escape(&text).into_owned()
 }

@@ -22,6 +22,7 @@ use crate::progress::Bar;
 use crate::render::diagnostics::diagnostics;
 use crate::render::summary::{self, FileRow};
 use crate::render::svg::{self, PlotData};
+use crate::render::text::{escape, escape_lines};
 use crate::render::{Renderer, csv};
 
 /// The options of a run: the gate (preset or config file, whose notes go to stderr), the
@@ -33,7 +34,7 @@ pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
     };
     let Configured { mut options, notes } = ReplayOptions::configure(choice)?;
     for note in &notes {
-        eprintln!("warning: config: {note}");
+        eprintln!("{}", escape_lines(&format!("warning: config: {note}")));
     }
     options.cost.model = args.model.clone();
     if let Some(ratio) = args.ratio {
@@ -154,7 +155,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             }
             if damage.is_some() {
                 // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
-                eprintln!("error: {label}: {e:#}");
+                eprintln!("{}", escape_lines(&format!("error: {label}: {e:#}")));
                 return Ok(Outcome::Damaged);
             }
             return Err(e.context(label));
@@ -166,17 +167,18 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
                 .tally
                 .pruned_share()
                 .and_then(|g| options.estimate(g));
-            out.write_all(summary::file_summary(&report, estimate.as_ref()).as_bytes())?;
+            let text = summary::file_summary(&report, estimate.as_ref());
+            out.write_all(escape_lines(&text).as_bytes())?;
         }
-        Format::Json | Format::Csv => eprint!("{}", summary::audit(&report)),
+        Format::Json | Format::Csv => eprint!("{}", escape_lines(&summary::audit(&report))),
     }
     out.flush()?;
     drop(out);
-    eprint!("{}", diagnostics(&label, &report));
+    eprint!("{}", escape_lines(&diagnostics(&label, &report)));
     if let (Some(pending), Some(p)) = (outputs.plot.take(), &plot) {
         let shown = pending.path().display().to_string();
         output::write(pending, svg::render(p).as_bytes())?;
-        eprintln!("wrote {shown}");
+        eprintln!("wrote {}", escape(&shown));
     }
     if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
         output::write_copy(&input, pending, c.0)?;
@@ -274,7 +276,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     }
     let mut outcome = Outcome::Success;
     for d in &done {
-        eprint!("{}", d.stderr);
+        eprint!("{}", escape_lines(&d.stderr));
         match &d.result {
             Ok(r) => outcome = outcome.worst(r.outcome()),
             Err(e) => {
@@ -283,7 +285,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
                     None => Outcome::Failed,
                 });
                 if format != Format::Table {
-                    eprintln!("error: {}: {e}", d.label);
+                    eprintln!("{}", escape_lines(&format!("error: {}: {e}", d.label)));
                 }
             }
         }
@@ -299,7 +301,8 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
             })
             .collect();
         let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();
-        out.write_all(summary::files_summary(&rows, &episodes, options).as_bytes())?;
+        let text = summary::files_summary(&rows, &episodes, options);
+        out.write_all(escape_lines(&text).as_bytes())?;
         for d in &done {
             if let Some(text) = d
                 .result

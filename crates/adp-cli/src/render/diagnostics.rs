@@ -3,8 +3,12 @@
 
 use adp_replay::{FileReport, Integrity};
 
-/// Diagnostics of one file, one line each (`warning: …`, `note: …`).
+use crate::render::text::escape;
+
+/// Diagnostics of one file, one line each (`warning: …`, `note: …`), names and causes
+/// from the log escaped ([`escape`]).
 pub fn diagnostics(label: &str, report: &FileReport) -> String {
+    let label = escape(label);
     let mut s = String::new();
     match &report.integrity {
         Integrity::Intact => {}
@@ -26,14 +30,14 @@ pub fn diagnostics(label: &str, report: &FileReport) -> String {
             "warning: {label}: {} message(s) on {} ({}) could not be decoded{what}, the first \
              at log time {} ns: {}\n",
             u.count,
-            u.topic,
+            escape(&u.topic),
             u.role,
             u.first_log_time,
-            adp_core::error::brief(&u.cause)
+            escape(&adp_core::error::brief(&u.cause))
         ));
     }
     for n in &report.read.notes {
-        s.push_str(&format!("note: {label}: {n}\n"));
+        s.push_str(&format!("note: {label}: {}\n", escape(n)));
     }
     if report.read.out_of_order > 0 {
         s.push_str(&format!(

@@ -22,6 +22,7 @@ pub mod number;
 pub mod summary;
 pub mod svg;
 pub mod table;
+pub mod text;
 
 /// The decisions' renderer of one file of a run.
 pub enum Renderer<W: Write> {

@@ -9,6 +9,7 @@ use adp_replay::episode::{self, Episode};
 use adp_replay::{FileReport, Integrity, ReplayOptions, Tally};
 
 use crate::render::number::opt;
+use crate::render::text::escape;
 
 /// `12 of 32 (0.375)` style pruned share.
 fn share(t: &Tally) -> String {
@@ -125,7 +126,7 @@ pub fn audit(report: &FileReport) -> String {
     };
     let mut s = audit_text(a);
     if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
-        let _ = writeln!(s, "  note: {hint}");
+        let _ = writeln!(s, "  note: {}", escape(hint));
     }
     s
 }
@@ -204,7 +205,7 @@ pub struct FileRow<'a> {
 pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Estimate>) -> String {
     let width = rows
         .iter()
-        .map(|r| r.label.chars().count())
+        .map(|r| escape(r.label).chars().count())
         .max()
         .unwrap_or(4)
         .clamp(5, 60);
@@ -244,7 +245,7 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                 let _ = writeln!(
                     s,
                     "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {}",
-                    r.label,
+                    escape(r.label),
                     <&str>::from(rep.mode),
                     t.windows_run,
                     t.pruned_run,
@@ -263,8 +264,14 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                 };
                 let _ = writeln!(
                     s,
-                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {what}: {why}",
-                    r.label, "-", "-", "-", "-", "-"
+                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {what}: {}",
+                    escape(r.label),
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    escape(why)
                 );
             }
         }
@@ -306,6 +313,14 @@ pub fn files_summary(
             e.model, e.ratio, e.kept, e.vision
         );
     }
-    let _ = write!(s, "\n{}", episode::totals_table(episodes));
+    // Task names come from the logs' metadata: one line each, whatever they hold.
+    let shown: Vec<Episode> = episodes
+        .iter()
+        .map(|e| Episode {
+            task: e.task.as_deref().map(|t| escape(t).into_owned()),
+            ..e.clone()
+        })
+        .collect();
+    let _ = write!(s, "\n{}", episode::totals_table(&shown));
     s
 }

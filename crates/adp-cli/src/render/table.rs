@@ -10,6 +10,7 @@ use adp_core::config::Source;
 use adp_replay::{Observer, ObserverError, Record, Start};
 
 use crate::render::number::opt;
+use crate::render::text::escape;
 
 /// Decimals of δ and thresholds (metres: micrometre resolution).
 pub const DIGITS: usize = 6;
@@ -17,9 +18,12 @@ pub const DIGITS: usize = 6;
 /// The header lines of a replay.
 pub fn header(start: &Start<'_>) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "replay  {}", start.label);
-    let _ = writeln!(s, "gate    {}: {}", start.gate_label, start.gate);
-    let topic = |t: &Option<String>| t.clone().unwrap_or_else(|| "(none)".into());
+    let _ = writeln!(s, "replay  {}", escape(start.label));
+    let _ = writeln!(s, "gate    {}: {}", escape(start.gate_label), start.gate);
+    let topic = |t: &Option<String>| {
+        t.as_deref()
+            .map_or("(none)".into(), |t| escape(t).into_owned())
+    };
     let mode = match (start.mode, start.poses_only) {
         (Source::Commanded, _) => {
             format!("commanded: δ from the chunks ({})", start.gate.kinematics())
