@@ -206,3 +206,42 @@ fn a_log_cut_inside_its_first_chunk_says_where_the_data_ended() {
         assert_eq!(rows[1]["outcome"], "success", "{name}");
     }
 }
+
+/// A log whose file goes on in zero bytes after its data (a preallocated or zero-filled
+/// file): the data ends where the zeros start, said at that byte, and the zeros are not
+/// read through.
+#[test]
+fn a_zero_tail_ends_the_data_where_the_zeros_start() {
+    let dir = TempDir::new("zero-tail");
+    let (bytes, n) = valid_log();
+    let data_end = records(&bytes)
+        .into_iter()
+        .find(|r| r.0 == OP_DATA_END)
+        .unwrap()
+        .1;
+    for (name, tail) in [("short", 4096), ("long", 16 << 20)] {
+        let mut b = bytes[..data_end].to_vec();
+        b.resize(data_end + tail, 0);
+        let f = dir.file(&format!("{name}.mcap"), &b);
+        let report = dir.path(&format!("{name}.jsonl"));
+        let r = run([
+            "replay",
+            f.to_str().unwrap(),
+            "--json",
+            "--report",
+            report.to_str().unwrap(),
+        ]);
+        assert_eq!(r.code, 3, "{name}: {}", r.stderr);
+        assert_eq!(decisions(&r).len(), n, "{name}: every window replayed");
+        let at = format!("data ended at byte {data_end}: zero bytes");
+        assert!(r.stderr.contains(&at), "{name}: {}", r.stderr);
+        let row = &json_lines(&std::fs::read_to_string(&report).unwrap())[0];
+        assert_eq!(row["ending"], "damaged", "{name}");
+        // The reader stops at the zeros: at most one read beyond them.
+        let read = row["bytes_read"].as_u64().unwrap();
+        assert!(
+            read <= (data_end + (1 << 20)) as u64,
+            "{name}: {read} bytes read"
+        );
+    }
+}

@@ -306,6 +306,17 @@ impl<R: Read> Walker<R> {
                         }
                     }
                 }
+                LinearReadEvent::Record { opcode: 0, .. } => {
+                    // Opcode 0x00 is reserved: zero bytes where a record should start are
+                    // padding (a preallocated or zero-filled file), not records. The data
+                    // ends here; nothing after it is read.
+                    self.end(EndReason::Damaged(
+                        "zero bytes where a record should start (opcode 0x00 is reserved): \
+                         the rest of the file is padding or damage"
+                            .into(),
+                    ));
+                    return false;
+                }
                 LinearReadEvent::Record { opcode, data } => {
                     self.records += 1;
                     let at = self.offset;
