@@ -68,9 +68,8 @@ pub enum ReplayError {
     /// motion) and its input cannot be read again (a pipe, a terminal, a device).
     #[error(
         "{0} cannot be read a second time (it is a pipe, a terminal or a device), and its \
-         first {lookahead} events do not decide what to replay (chunks or poses only): save \
-         it to a file and replay that",
-        lookahead = crate::replay::LOOKAHEAD
+         first events do not decide what to replay (chunks or poses only): save it to a \
+         file and replay that"
     )]
     NotRewindable(String),
     /// The log is damaged (cut, or its chunks skipped) and what is intact holds nothing
