@@ -106,14 +106,16 @@ def test_generated_logs_as_the_cli(
     if damage is not None:
         path = episodes.cut(path, tmp_path / f"{kind}-cut.mcap", damage)
     if damage == 0.02:
-        # Nothing intact to replay: the CLI exits 2 and adp.replay raises its reason.
+        # Cut inside its first chunk, nothing intact to replay: a damaged file, so the
+        # CLI says where the data ended and exits 3; adp.replay raises the same reason.
         out = subprocess.run(
             [str(adp_cli), "replay", str(path)], capture_output=True, text=True, check=False
         )
-        assert out.returncode == 2
+        assert out.returncode == 3
         with pytest.raises(adp.LogError) as e:
             adp.replay(path)
-        assert out.stderr.strip() == f"Error: {e.value}"
+        assert out.stderr.strip() == f"error: {e.value}"
+        assert "data ended at byte" in str(e.value)
         return
     code, lines, row = cli(adp_cli, tmp_path, path)
     r = adp.replay(path)
