@@ -10,7 +10,7 @@
 
 use adp_core::Gate;
 use adp_core::config::Source as MotionSource;
-use adp_log::{Ending, Event, Input, Role};
+use adp_log::{EndReason, Ending, Event, Input, LogMetadata, Role};
 
 use crate::audit::{Audit, Logged, Replayed};
 use crate::engine::Engine;
@@ -18,7 +18,7 @@ use crate::error::{ReplayError, Result};
 use crate::observer::{Ignore, Observer, Start};
 use crate::options::ReplayOptions;
 use crate::report::{self, FileReport, Integrity, Topics};
-use crate::source::{Events, LogSource, Progress};
+use crate::source::{Events, LogSource, Pass, Progress};
 
 /// Events held while the source of motion is not decided yet.
 pub const LOOKAHEAD: usize = 4096;
@@ -133,8 +133,25 @@ fn first_decode_error(reader: &Events<'_>, poses: bool) -> String {
         .unwrap_or_default()
 }
 
-/// With [`ReplayOptions::strict`]: an error at the first undecodable message read so far.
+/// An error when the reader went over its byte budget or handed out an input out of
+/// log-time order; with [`ReplayOptions::strict`],
+/// at the first undecodable message read so far.
 fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
+    if let Some(why) = reader.over_budget() {
+        return Err(ReplayError::Log(adp_log::Error::OverBudget(
+            why.to_string(),
+        )));
+    }
+    if let Some((t, later)) = reader.input_out_of_order() {
+        return Err(ReplayError::OutOfOrder(format!(
+            "the log cannot be replayed in log-time order: an input at log time {t} ns came \
+             after one at {later} ns had been replayed (its chunks overlap in time more \
+             than the reader holds: {} events or {} MiB); raise --max-memory, or rewrite \
+             the log in time order",
+            options.read.reorder_window,
+            options.read.max_memory >> 20
+        )));
+    }
     if !options.strict || reader.undecodable() == 0 {
         return Ok(());
     }
@@ -152,8 +169,45 @@ fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
     }
 }
 
-/// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`.
+/// Nothing could be replayed, for `why`: a damaged file when data was lost (where the
+/// data ended is said), bad input otherwise.
+fn nothing(read: &adp_log::ReadReport, why: String) -> ReplayError {
+    // Data was lost: parts skipped, or the file cut inside a record after an intact
+    // one. A file that is empty, not MCAP, noise after the magic, or unfinished at a
+    // record's end lost nothing it can be known to have held: bad input.
+    let lost = !read.damaged.is_empty()
+        || matches!(
+            &read.ending,
+            Some(Ending::EndedEarly(e)) if e.offset > MAGIC_LEN && matches!(
+                e.reason,
+                EndReason::Truncated { .. } | EndReason::UnfinishedChunk | EndReason::Damaged(_)
+            )
+        );
+    match Integrity::of_report(read) {
+        Integrity::Damaged(damage) if lost => {
+            // The damage says why itself ("data ended at byte N: <why>").
+            let why = match &read.ending {
+                Some(Ending::EndedEarly(e)) if e.reason.to_string() == why => {
+                    "nothing intact to replay".into()
+                }
+                _ => why,
+            };
+            ReplayError::NothingIntact { why, damage }
+        }
+        _ => ReplayError::NothingToReplay(why),
+    }
+}
+
+/// Why nothing could be replayed: no chunk and no pose, or no pose for `--mode observed`;
+/// a damaged file when damage is why.
 fn nothing_to_replay(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -> ReplayError {
+    match why_nothing(reader, options, seen) {
+        ReplayError::NothingToReplay(why) => nothing(&reader.report(), why),
+        e => e,
+    }
+}
+
+fn why_nothing(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -> ReplayError {
     let nothing = |why: String| ReplayError::NothingToReplay(why);
     if options.mode.is_none() && seen.chunks && !seen.poses && named_poses(options) {
         return nothing(format!(
@@ -190,6 +244,9 @@ fn nothing_to_replay(reader: &Events<'_>, options: &ReplayOptions, seen: Seen) -
     }
 }
 
+/// The length of MCAP's magic bytes, where a file's first record starts.
+const MAGIC_LEN: u64 = 8;
+
 /// Replays one log (see the [module docs](self)).
 ///
 /// # Errors
@@ -214,7 +271,8 @@ pub fn replay_with_progress(
     observer: &mut dyn Observer,
     progress: Option<&dyn Progress>,
 ) -> Result<FileReport> {
-    let mut reader = source.events(&options.read, progress)?;
+    let source = &source.opened()?;
+    let mut reader = source.events(&options.read, progress, Pass::First)?;
     let mut buffer: Vec<Event> = Vec::new();
     let mut seen = Seen::default();
     let mut motion = None;
@@ -235,13 +293,15 @@ pub fn replay_with_progress(
             let Some(p) = motion else {
                 return Err(nothing_to_replay(&reader, options, seen));
             };
+            // What the second reading needs before it reads it: ω from the metadata.
+            let omega = reader.metadata().and_then(LogMetadata::omega);
+            reader = source.events(&options.read, progress, Pass::Again)?;
             if let Some(progress) = progress {
                 // The file is read a second time.
                 progress.again(source.size());
             }
-            reader = source.events(&options.read, progress)?;
             buffer.clear();
-            return run(source, options, observer, reader, buffer, p);
+            return run(source, options, observer, reader, buffer, p, omega);
         }
         let next = reader.next();
         check_strict(&reader, options)?;
@@ -256,7 +316,7 @@ pub fn replay_with_progress(
     let Some(motion) = motion else {
         return Err(nothing_to_replay(&reader, options, seen));
     };
-    run(source, options, observer, reader, buffer, motion)
+    run(source, options, observer, reader, buffer, motion, None)
 }
 
 fn run(
@@ -266,10 +326,12 @@ fn run(
     mut reader: Events<'_>,
     buffer: Vec<Event>,
     motion: Motion,
+    first_pass_omega: Option<usize>,
 ) -> Result<FileReport> {
     let omega = if motion.poses_only {
         let omega = options
             .omega
+            .or(first_pass_omega)
             .or_else(|| reader.metadata().and_then(|m| m.omega()));
         Some(omega.ok_or_else(|| {
             ReplayError::NothingToReplay(
@@ -369,7 +431,7 @@ fn run(
         )));
     }
     if tally.decisions == 0 {
-        let mut why = match (motion.mode, omega) {
+        let why = match (motion.mode, omega) {
             (MotionSource::Commanded, _) => format!(
                 "no window closed: the log has no action chunks to replay in commanded mode ({} poses)",
                 tally.poses
@@ -383,11 +445,7 @@ fn run(
                 tally.chunks, tally.poses
             ),
         };
-        if let Integrity::Damaged(d) = &integrity {
-            why.push_str("; ");
-            why.push_str(d);
-        }
-        return Err(ReplayError::NothingToReplay(why));
+        return Err(nothing(&read, why));
     }
     let audit = match audit {
         Some(a) if audited => Some(a.finish(integrity.is_damaged())),

@@ -7,20 +7,22 @@
 
 use std::io::{BufWriter, Write};
 use std::path::Path;
+use std::sync::Arc;
 
 use adp_replay::{
     Configured, EpisodeReport, FileReport, GateChoice, LogDecisions, LogSource, Outcome,
-    ReplayOptions, Tee, replay_with_progress,
+    ReplayOptions, Tee, replay_with_progress, source,
 };
 use anyhow::{Context, Result, bail};
 use rayon::prelude::*;
 
 use crate::cli::{Format, ReplayArgs};
-use crate::output::{self, Named};
+use crate::output::{self, Named, Pending};
 use crate::progress::Bar;
 use crate::render::diagnostics::diagnostics;
 use crate::render::summary::{self, FileRow};
 use crate::render::svg::{self, PlotData};
+use crate::render::text::{escape, escape_lines};
 use crate::render::{Renderer, csv};
 
 /// The options of a run: the gate (preset or config file, whose notes go to stderr), the
@@ -32,7 +34,7 @@ pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
     };
     let Configured { mut options, notes } = ReplayOptions::configure(choice)?;
     for note in &notes {
-        eprintln!("warning: config: {note}");
+        eprintln!("{}", escape_lines(&format!("warning: config: {note}")));
     }
     options.cost.model = args.model.clone();
     if let Some(ratio) = args.ratio {
@@ -89,45 +91,100 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     one(args, &options, &args.files[0])
 }
 
+/// The outputs of a one-file run, opened before the replay: a folder that cannot hold
+/// them fails at once, and a temporary file exists only while its output is written.
+struct Outputs {
+    write: Option<Pending>,
+    plot: Option<Pending>,
+    report: Option<Pending>,
+}
+
+impl Outputs {
+    fn open(args: &ReplayArgs) -> Result<Self> {
+        let open = |p: &Option<std::path::PathBuf>| p.as_deref().map(Pending::create).transpose();
+        // Files first: a pipe's opening waits for its reader.
+        let write = open(&args.write)?;
+        let report = open(&args.report)?;
+        let plot = open(&args.plot)?;
+        Ok(Outputs {
+            write,
+            plot,
+            report,
+        })
+    }
+}
+
 fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcome> {
     let label = path.display().to_string();
     let format = args.output_format();
+    // Opened once: the replay, a second pass and the copy read this one handle.
+    let input = Arc::new(source::open_file(path).with_context(|| label.clone())?);
+    if args.write.is_some() && !source::rewindable(&input) {
+        bail!(
+            "--write copies the input after replaying it, so it needs a regular file: {label} \
+             is a pipe, a terminal or a device, which can be read once; save it to a file first"
+        );
+    }
+    let mut outputs = Outputs::open(args)?;
     let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
-    let mut plot = args.plot.as_ref().map(|_| PlotData::new());
-    let mut copy = args.write.as_ref().map(|_| LogDecisions::default());
+    let mut plot = outputs.plot.as_ref().map(|_| PlotData::new());
+    let mut copy = outputs.write.as_ref().map(|_| LogDecisions::default());
     let bar = Bar::over_file(path);
-    let report = {
+    let replayed = {
         let mut renderer = Renderer::new(format, &mut out, None);
         let mut tee = Tee::new()
             .with(&mut renderer)
             .with_some(plot.as_mut())
             .with_some(copy.as_mut());
-        let source = LogSource::Path(path.to_path_buf());
+        let source = LogSource::File {
+            label: label.clone(),
+            file: Arc::clone(&input),
+        };
         replay_with_progress(&source, options, &mut tee, bar.progress().as_deref())
-            .with_context(|| label.clone())?
     };
     bar.finish();
+    let report = match replayed {
+        Ok(r) => r,
+        Err(e) => {
+            let damage = e.damage().map(str::to_string);
+            let e = anyhow::Error::from(e);
+            // The row of a file that could not be replayed, as with several inputs.
+            if let Some(pending) = outputs.report.take() {
+                let row = EpisodeReport::of_error(&label, &format!("{e:#}"), damage.as_deref());
+                output::write_reports(pending, &[row])?;
+            }
+            if damage.is_some() {
+                // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
+                eprintln!("{}", escape_lines(&format!("error: {label}: {e:#}")));
+                return Ok(Outcome::Damaged);
+            }
+            return Err(e.context(label));
+        }
+    };
     match format {
         Format::Table => {
             let estimate = report
                 .tally
                 .pruned_share()
                 .and_then(|g| options.estimate(g));
-            out.write_all(summary::file_summary(&report, estimate.as_ref()).as_bytes())?;
+            let text = summary::file_summary(&report, estimate.as_ref());
+            out.write_all(escape_lines(&text).as_bytes())?;
         }
-        Format::Json | Format::Csv => eprint!("{}", summary::audit(&report)),
+        Format::Json | Format::Csv => eprint!("{}", escape_lines(&summary::audit(&report))),
     }
     out.flush()?;
-    eprint!("{}", diagnostics(&label, &report));
-    if let (Some(path_svg), Some(p)) = (&args.plot, &plot) {
-        output::write(path_svg, svg::render(p).as_bytes())?;
-        eprintln!("wrote {}", path_svg.display());
+    drop(out);
+    eprint!("{}", escape_lines(&diagnostics(&label, &report)));
+    if let (Some(pending), Some(p)) = (outputs.plot.take(), &plot) {
+        let shown = pending.path().display().to_string();
+        output::write(pending, svg::render(p).as_bytes())?;
+        eprintln!("wrote {}", escape(&shown));
     }
-    if let (Some(out_path), Some(c)) = (&args.write, copy) {
-        output::write_copy(path, out_path, c.0)?;
+    if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
+        output::write_copy(&input, pending, c.0)?;
     }
-    if let Some(report_path) = &args.report {
-        output::write_reports(report_path, &[options.report(&label, &report)])?;
+    if let Some(pending) = outputs.report.take() {
+        output::write_reports(pending, &[options.report(&label, &report)])?;
     }
     Ok(report.outcome())
 }
@@ -136,6 +193,8 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
 struct Done {
     label: String,
     result: Result<FileReport, String>,
+    /// Where the data ended, when damage left nothing to replay.
+    damage: Option<String>,
     rendered: Vec<u8>,
     stderr: String,
 }
@@ -148,6 +207,7 @@ fn disagreement(label: &str, report: &FileReport) -> Option<String> {
 
 fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     let format = args.output_format();
+    let report_out = args.report.as_deref().map(Pending::create).transpose()?;
     let total: u64 = args
         .files
         .iter()
@@ -155,13 +215,15 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         .sum();
     let bar = Bar::over(total);
     let progress = bar.progress();
-    let pool = {
-        let mut b = rayon::ThreadPoolBuilder::new();
-        if let Some(j) = args.jobs {
-            b = b.num_threads(j.max(1));
-        }
-        b.build().context("cannot start worker threads")?
-    };
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let (threads, note) = args.threads(cores);
+    if let Some(note) = note {
+        eprintln!("{note}");
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("cannot start worker threads")?;
     let done: Vec<Done> = pool.install(|| {
         args.files
             .par_iter()
@@ -183,8 +245,13 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
                     }
                     Err(_) => String::new(),
                 };
+                let damage = result
+                    .as_ref()
+                    .err()
+                    .and_then(|e| e.damage().map(str::to_string));
                 Done {
                     label,
+                    damage,
                     result: result.map_err(|e| format!("{:#}", anyhow::Error::from(e))),
                     rendered,
                     stderr,
@@ -197,11 +264,11 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         .iter()
         .map(|d| match &d.result {
             Ok(r) => options.report(&d.label, r),
-            Err(e) => EpisodeReport::failed(&d.label, e),
+            Err(e) => EpisodeReport::of_error(&d.label, e, d.damage.as_deref()),
         })
         .collect();
-    if let Some(report_path) = &args.report {
-        output::write_reports(report_path, &reports)?;
+    if let Some(pending) = report_out {
+        output::write_reports(pending, &reports)?;
     }
     let mut out = BufWriter::new(std::io::stdout().lock());
     if format == Format::Csv {
@@ -209,13 +276,16 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     }
     let mut outcome = Outcome::Success;
     for d in &done {
-        eprint!("{}", d.stderr);
+        eprint!("{}", escape_lines(&d.stderr));
         match &d.result {
             Ok(r) => outcome = outcome.worst(r.outcome()),
             Err(e) => {
-                outcome = outcome.worst(Outcome::Failed);
+                outcome = outcome.worst(match d.damage {
+                    Some(_) => Outcome::Damaged,
+                    None => Outcome::Failed,
+                });
                 if format != Format::Table {
-                    eprintln!("error: {}: {e}", d.label);
+                    eprintln!("{}", escape_lines(&format!("error: {}: {e}", d.label)));
                 }
             }
         }
@@ -227,10 +297,12 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
             .map(|d| FileRow {
                 label: &d.label,
                 result: d.result.as_ref().map_err(Clone::clone),
+                damaged: d.damage.is_some(),
             })
             .collect();
         let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();
-        out.write_all(summary::files_summary(&rows, &episodes, options).as_bytes())?;
+        let text = summary::files_summary(&rows, &episodes, options);
+        out.write_all(escape_lines(&text).as_bytes())?;
         for d in &done {
             if let Some(text) = d
                 .result

@@ -9,6 +9,7 @@ use adp_replay::episode::{self, Episode};
 use adp_replay::{FileReport, Integrity, ReplayOptions, Tally};
 
 use crate::render::number::opt;
+use crate::render::text::escape;
 
 /// `12 of 32 (0.375)` style pruned share.
 fn share(t: &Tally) -> String {
@@ -126,7 +127,7 @@ pub fn audit(report: &FileReport) -> String {
     };
     let mut s = audit_text(a);
     if let (false, Some(hint)) = (a.agrees(), &report.config_hint) {
-        let _ = writeln!(s, "  note: {hint}");
+        let _ = writeln!(s, "  note: {}", escape(hint));
     }
     s
 }
@@ -197,13 +198,15 @@ pub struct FileRow<'a> {
     pub label: &'a str,
     /// Its report, or the error's one-line reason.
     pub result: Result<&'a FileReport, String>,
+    /// With an error: damage left nothing to replay (counted damaged, not failed).
+    pub damaged: bool,
 }
 
 /// The per-file summary table of several files, and the total.
 pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Estimate>) -> String {
     let width = rows
         .iter()
-        .map(|r| r.label.chars().count())
+        .map(|r| escape(r.label).chars().count())
         .max()
         .unwrap_or(4)
         .clamp(5, 60);
@@ -243,7 +246,7 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                 let _ = writeln!(
                     s,
                     "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {}",
-                    r.label,
+                    escape(r.label),
                     <&str>::from(rep.mode),
                     t.windows_run,
                     t.pruned_run,
@@ -253,11 +256,23 @@ pub fn files_table(rows: &[FileRow<'_>], estimate_of: &dyn Fn(f64) -> Option<Est
                 );
             }
             Err(why) => {
-                failed += 1;
+                let what = if r.damaged {
+                    damaged += 1;
+                    "damaged"
+                } else {
+                    failed += 1;
+                    "error"
+                };
                 let _ = writeln!(
                     s,
-                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  error: {why}",
-                    r.label, "-", "-", "-", "-", "-"
+                    "{:<width$}  {:<9}  {:>7}  {:>7}  {:>6}  {:>7}  {what}: {}",
+                    escape(r.label),
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    escape(why)
                 );
             }
         }
@@ -303,6 +318,14 @@ pub fn files_summary(
             e.assumes()
         );
     }
-    let _ = write!(s, "\n{}", episode::totals_table(episodes));
+    // Task names come from the logs' metadata: one line each, whatever they hold.
+    let shown: Vec<Episode> = episodes
+        .iter()
+        .map(|e| Episode {
+            task: e.task.as_deref().map(|t| escape(t).into_owned()),
+            ..e.clone()
+        })
+        .collect();
+    let _ = write!(s, "\n{}", episode::totals_table(&shown));
     s
 }

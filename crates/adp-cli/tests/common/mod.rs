@@ -264,6 +264,14 @@ where
     run
 }
 
+/// Waits for `child` to exit, naming `what` should waiting fail. No verdict depends on
+/// the clock: a child that hangs is left to the test harness's timeout.
+pub fn wait(child: &mut std::process::Child, what: &str) -> std::process::ExitStatus {
+    child
+        .wait()
+        .unwrap_or_else(|e| panic!("{what}: cannot wait: {e}"))
+}
+
 /// The JSON Lines of a run's stdout.
 pub fn json_lines(stdout: &str) -> Vec<serde_json::Value> {
     stdout
