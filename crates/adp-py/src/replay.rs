@@ -44,6 +44,32 @@ fn hold(held: &Held, e: PyErr) -> std::io::Error {
     std::io::Error::other(text)
 }
 
+/// Bytes read between two checks for signals (Ctrl-C) while a file is replayed.
+const SIGNAL_BYTES: u64 = 1 << 20;
+
+/// Checks for signals every [`SIGNAL_BYTES`] read from a file, whatever those bytes hold
+/// (records without events included); a pending `KeyboardInterrupt` stops the read.
+struct Signals {
+    unchecked: std::sync::atomic::AtomicU64,
+    held: Held,
+}
+
+impl adp_replay::Progress for Signals {
+    fn read(&self, bytes: u64) {
+        self.unchecked
+            .fetch_add(bytes, std::sync::atomic::Ordering::Relaxed);
+    }
+    fn again(&self, _bytes: u64) {}
+    fn go_on(&self) -> std::io::Result<()> {
+        use std::sync::atomic::Ordering::Relaxed;
+        if self.unchecked.load(Relaxed) < SIGNAL_BYTES {
+            return Ok(());
+        }
+        self.unchecked.store(0, Relaxed);
+        Python::attach(|py| py.check_signals()).map_err(|e| hold(&self.held, e))
+    }
+}
+
 /// Collects the decisions ([`Records`]) and checks for signals now and then.
 struct Interruptible {
     records: Records,
@@ -87,6 +113,9 @@ impl Read for PyReader {
         }
         let (excess, taken) = (&mut self.excess, &mut self.taken);
         Python::attach(|py| {
+            // Every read: a C-level file object (io.BufferedReader) runs no Python code
+            // that would raise a pending KeyboardInterrupt, whatever its bytes hold.
+            py.check_signals().map_err(|e| hold(&self.held, e))?;
             let piece = self
                 .file
                 .bind(py)
@@ -427,7 +456,13 @@ pub fn replay(
         events: 0,
         held: Arc::clone(&held),
     };
-    let result = py.detach(|| adp_replay::replay(&source, &options, &mut observer));
+    let signals = Signals {
+        unchecked: std::sync::atomic::AtomicU64::new(0),
+        held: Arc::clone(&held),
+    };
+    let result = py.detach(|| {
+        adp_replay::replay_with_progress(&source, &options, &mut observer, Some(&signals))
+    });
     if let Some(e) = held.lock().ok().and_then(|mut h| h.take()) {
         return Err(e);
     }

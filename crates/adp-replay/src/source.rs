@@ -55,12 +55,22 @@ pub enum LogSource {
     Stream(Opener),
 }
 
-/// Told of the bytes a replay reads (a progress bar).
+/// Told of the bytes a replay reads (a progress bar), and asked after each read whether
+/// to go on (the wheel checks for Ctrl-C there: by bytes read, so a run of records that
+/// yields no events is interrupted as promptly as any other).
 pub trait Progress: Send + Sync {
     /// `bytes` more were read.
     fn read(&self, bytes: u64);
     /// The file is read a second time: `bytes` more will come.
     fn again(&self, bytes: u64);
+    /// Whether the replay goes on after a read: an error stops the reading there (the
+    /// replay fails with it). Goes on by default.
+    ///
+    /// # Errors
+    /// The reason to stop, as the read's error.
+    fn go_on(&self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 /// A directory opens like a file on Unix and fails only when read, which the reader
@@ -199,6 +209,7 @@ impl<R: Read> Read for Counting<'_, R> {
     fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         let n = self.inner.read(buf)?;
         self.progress.read(n as u64);
+        self.progress.go_on()?;
         Ok(n)
     }
 }
