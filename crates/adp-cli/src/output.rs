@@ -405,10 +405,17 @@ pub fn write_reports(mut pending: Pending, reports: &[EpisodeReport]) -> Result<
 
 /// Writes `--write OUT.mcap`: the input log (read again from its start, through the
 /// handle the replay read) plus the replayed `decisions`, and says so on stderr.
+/// `max_memory` bounds the messages the copy holds while it puts them in log-time order
+/// (`--max-memory`, as for reading).
 ///
 /// # Errors
 /// When the input cannot be read or the output written (the target is left as it was).
-pub fn write_copy(input: &File, mut pending: Pending, decisions: Vec<DecisionEvent>) -> Result<()> {
+pub fn write_copy(
+    input: &File,
+    mut pending: Pending,
+    decisions: Vec<DecisionEvent>,
+    max_memory: usize,
+) -> Result<()> {
     let shown = pending.path().display().to_string();
     let mut reader = input;
     reader
@@ -417,16 +424,17 @@ pub fn write_copy(input: &File, mut pending: Pending, decisions: Vec<DecisionEve
     let Some(file) = pending.take() else {
         bail!("cannot write {shown}");
     };
-    let (file, report) =
-        adp_log::copy_with_decisions(reader, file, decisions, &CopyOptions::default())
-            .with_context(|| format!("cannot write {shown}"))?;
+    let mut options = CopyOptions::default();
+    options.read.max_memory = max_memory;
+    let (file, report) = adp_log::copy_with_decisions(reader, file, decisions, &options)
+        .with_context(|| format!("cannot write {shown}"))?;
     pending.commit_with(Some(file))?;
     eprintln!(
         "wrote {}: {} messages copied, {} replayed decisions on {}",
         crate::render::text::escape(&shown),
         report.messages,
         report.decisions,
-        CopyOptions::default().decision_topic
+        options.decision_topic
     );
     Ok(())
 }

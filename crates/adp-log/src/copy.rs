@@ -70,6 +70,9 @@ impl Timed for RawMessage {
     fn time(&self) -> u64 {
         self.log_time
     }
+    fn bytes(&self) -> usize {
+        std::mem::size_of::<Self>().saturating_add(self.data.capacity())
+    }
 }
 
 /// The output: waiting for the input's header (whose profile and library it keeps), then
@@ -116,6 +119,9 @@ struct CopySink<W: Write + Seek> {
     error: Option<Error>,
     damaged: Vec<Damage>,
     report_counts: (u64, u64, u64, u64),
+    /// The byte budget of the messages waiting to be put in log-time order
+    /// ([`ReadOptions::max_memory`](crate::ReadOptions)).
+    budget: usize,
 }
 
 impl<W: Write + Seek> CopySink<W> {
@@ -253,6 +259,18 @@ impl<W: Write + Seek> Sink for CopySink<W> {
             data: data.to_vec(),
         });
         self.drain();
+        let held = self.reorder.held_bytes;
+        if held > self.budget {
+            self.reorder.clear();
+            self.fail(Error::OverBudget(format!(
+                "the message at log time {} ns on channel {} goes over the copy's memory \
+                 budget of {} MiB ({held} bytes of messages waiting to be put in log-time \
+                 order); raise it with --max-memory MIB if the log is meant to be so",
+                h.log_time,
+                h.channel_id,
+                self.budget >> 20
+            )));
+        }
     }
 
     fn metadata(&mut self, m: records::Metadata) {
@@ -321,6 +339,7 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
         error: None,
         damaged: Vec::new(),
         report_counts: (0, 0, 0, 0),
+        budget: options.read.max_memory,
     };
     let mut walker = Walker::new(input, options.read.walk_options()?);
     while walker.step(&mut sink) {

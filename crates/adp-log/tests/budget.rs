@@ -122,3 +122,32 @@ fn the_default_budget_is_256_mib() {
     assert_eq!(DEFAULT_MAX_MEMORY, 256 * MIB);
     assert_eq!(ReadOptions::default().max_memory, DEFAULT_MAX_MEMORY);
 }
+
+#[test]
+fn the_copys_messages_waiting_for_order_are_bounded_by_bytes() {
+    // The `--write` copy holds raw messages for reordering, as the reader holds events:
+    // the same far-future chunks go over a 4 MiB budget with an error naming the message
+    // (nothing half-written is returned), and copy whole within one that holds them.
+    let bytes = far_future_chunks(200, 2000);
+    let copy = |mib: usize| {
+        let options = adp_log::CopyOptions {
+            read: budget(mib),
+            ..adp_log::CopyOptions::default()
+        };
+        adp_log::copy_with_decisions(
+            std::io::Cursor::new(&bytes),
+            std::io::Cursor::new(Vec::new()),
+            Vec::new(),
+            &options,
+        )
+    };
+    let e = copy(4)
+        .map(|_| ())
+        .expect_err("over the budget")
+        .to_string();
+    assert!(e.contains("copy's memory budget of 4 MiB"), "{e}");
+    assert!(e.contains("log time") && e.contains("--max-memory"), "{e}");
+    let (out, report) = copy(64).unwrap();
+    let copied = read(&out.into_inner(), &ReadOptions::default());
+    assert_eq!(copied, (400, None), "{report:?}");
+}

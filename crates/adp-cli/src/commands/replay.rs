@@ -181,7 +181,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
         eprintln!("wrote {}", escape(&shown));
     }
     if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
-        output::write_copy(&input, pending, c.0)?;
+        output::write_copy(&input, pending, c.0, options.read.max_memory)?;
     }
     if let Some(pending) = outputs.report.take() {
         output::write_reports(pending, &[options.report(&label, &report)])?;
