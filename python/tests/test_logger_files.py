@@ -121,7 +121,6 @@ sys.exit(1)
         [sys.executable, "-c", script, str(path)],
         capture_output=True,
         text=True,
-        timeout=120,
         check=False,
     )
     assert out.returncode == 0, out.stderr

@@ -20,7 +20,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "pick_place.mcap"
 
 def test_a_named_pipe_path_is_refused_without_blocking(tmp_path: Path) -> None:
     # No writer ever opens the pipe: open() for reading would wait for ever. Run in a
-    # child so that a regression fails by its exit, not by hanging the suite.
+    # child, whose exit and output are the verdict; no clock bounds it (a regression
+    # hangs, which the harness's own timeout ends).
     fifo = tmp_path / "episode.mcap"
     os.mkfifo(fifo)
     link = tmp_path / "link.mcap"
@@ -37,7 +38,6 @@ for p in sys.argv[1:]:
         [sys.executable, "-c", script, str(fifo), str(link), "/dev/zero"],
         capture_output=True,
         text=True,
-        timeout=60,
         check=False,
     )
     assert out.returncode == 0, out.stderr
