@@ -7,6 +7,7 @@ is in openvla_oft/)."""
 from __future__ import annotations
 
 import copy
+import errno
 import gc
 import json
 import pickle
@@ -421,6 +422,38 @@ def test_an_episode_dropped_without_end_still_closes_its_log(tmp_path: Path) -> 
     r = replayed(path, preset="paper")
     assert len(r.decisions) == 1
     assert r.report["ending"] == "intact"
+
+
+def test_an_existing_log_is_refused_unless_overwrite(tmp_path: Path) -> None:
+    """A rerun must not lose the run before it: the same path is refused (errno EEXIST,
+    the file as it was) unless overwrite=True, which replaces it with the new run."""
+    path = tmp_path / "runs" / "e.mcap"
+
+    def run(step: float, **overwrite: Any) -> kit.Episode:
+        episode = kit.Episode(adp.Gate("official"), logger=path, task="t", **overwrite)
+        episode.next_chunk([0.0, 0.0, 0.0])
+        episode.predicted(np.zeros((8, 7)))
+        for i in range(1, 9):
+            episode.executed(np.zeros(7), [0.0, 0.0, step * i])
+        episode.next_chunk([0.0, 0.0, step * 8])
+        episode.end()
+        return episode
+
+    first = run(0.01)
+    before = path.read_bytes()
+    for kwargs in ({}, {"overwrite": False}):
+        with pytest.raises(adp.LogError, match="overwrite=True") as caught:
+            run(0.05, **kwargs)
+        assert caught.value.errno == errno.EEXIST
+        assert caught.value.filename == str(path)
+        assert path.read_bytes() == before
+    with pytest.raises(adp.InputTypeError, match="overwrite: expected a bool, got str"):
+        kit.Episode(adp.Gate("official"), logger=path, overwrite="yes")  # type: ignore[arg-type]
+    assert path.read_bytes() == before
+    second = run(0.05, overwrite=True)
+    r = replayed(path)  # the new run's motion, not the first's
+    assert r.decisions[0].delta == second.decisions[0].delta == pytest.approx(0.4)
+    assert first.decisions[0].delta == pytest.approx(0.08)
 
 
 def test_episode_errors(tmp_path: Path) -> None:

@@ -5,7 +5,8 @@
 //! The source is a path, `bytes` (or another buffer) or a binary file object; files and
 //! streams are read in bounded pieces, and the GIL is released while the log is read and
 //! replayed (a file object's `read` takes it back for each piece). Ctrl-C interrupts a
-//! replay called from the main thread: the signal is checked every few thousand events.
+//! replay called from the main thread: the signal is checked every MiB read from a file,
+//! at every read of a file object and every few thousand events.
 
 use std::io::Read;
 use std::path::PathBuf;

@@ -157,6 +157,7 @@ class Attachment:
         positions: str,
         signatures: dict[str, inspect.Signature],
         log: Union[str, os.PathLike[str], None] = None,
+        overwrite: bool = False,
     ) -> None:
         self._model = weakref.ref(model)
         self._kind = type(model).__name__
@@ -164,6 +165,7 @@ class Attachment:
         self.gate = gate
         self.positions = positions
         self.log = log
+        self.overwrite = overwrite
         self.notes: list[str] = []
         self.last_indices: Optional[torch.Tensor] = None
         self.last_scores: Optional[torch.Tensor] = None
@@ -257,7 +259,8 @@ class Attachment:
         :class:`Episode`. ``task``: the instruction (upstream's ``task_description``), the
         log's ``task``; ``logger``: an :class:`adp.EpisodeLogger` or a path for this
         episode's log, by default :attr:`log` formatted for it
-        (:func:`adp.torch.integration.log_path`). ``reset=False``: the episode running,
+        (:func:`adp.torch.integration.log_path`); an existing log is replaced only when
+        :func:`attach` was given ``overwrite=True``. ``reset=False``: the episode running,
         if there is one (a server that learns of a new episode from its client's
         request), a new one otherwise."""
         running = self.current_episode
@@ -269,7 +272,7 @@ class Attachment:
         number = self._episodes + 1
         if logger is None and self.log is not None:
             logger = kit.log_path(self.log, episode=number, task=task)
-        ep = Episode(self, task=task, logger=logger)
+        ep = Episode(self, task=task, logger=logger, overwrite=self.overwrite)
         self._episodes = number
         self._episode = ep
         return ep
@@ -545,6 +548,7 @@ def attach(
     order: str = "position",
     batch_mean: bool = False,
     log: Union[str, os.PathLike[str], None] = None,
+    overwrite: bool = False,
 ) -> Attachment:
     """Attaches ADP to an OpenVLA-OFT ``OpenVLAForActionPrediction`` instance and returns
     the :class:`Attachment` (call its ``detach()`` to restore the model).
@@ -566,7 +570,10 @@ def attach(
     or in descending score (``"score"``, the reference's order without a split).
     ``batch_mean``: one selection per batch from the scores averaged over its samples
     (the reference's), instead of one per sample. ``log``: a path pattern for each
-    episode's log (``"logs/{task}/{episode:03d}.mcap"``, see :meth:`Attachment.episode`).
+    episode's log (``"logs/{task}/{episode:03d}.mcap"``, see :meth:`Attachment.episode`);
+    a log that exists already is refused (:class:`adp.LogError`, ``errno.EEXIST``, when
+    its episode starts) unless ``overwrite=True`` (a rerun of an evaluation replaces its
+    logs).
 
     Raises :class:`adp.InputTypeError` for a model that is not upstream's
     ``OpenVLAForActionPrediction`` (or is attached already, or carries adapters or
@@ -593,6 +600,7 @@ def attach(
             "predict_action hands layer 0's text states to _process_vision_features, so only "
             "layer 0 (the reference's qk_layer = 0) can be attached"
         )
+    kit.check_overwrite(overwrite)
     if log is not None:
         kit.log_path(log, episode=1, task=None)  # a pattern that formats, or raise now
     layers = kit.decoder_layers(model.language_model)
@@ -608,7 +616,14 @@ def attach(
         embedding=embedding if isinstance(embedding, torch.nn.Module) else None,
     )
     handle = Attachment(
-        model, selector, settings.gate, settings.split, positions, signatures, log=log
+        model,
+        selector,
+        settings.gate,
+        settings.split,
+        positions,
+        signatures,
+        log=log,
+        overwrite=overwrite,
     )
     handle._split_for(handle.views())  # a split for these views, or raise now
     handle.kept()  # the quotas must settle for these views (SPEC §6), or raise now
@@ -658,7 +673,12 @@ class Episode(kit.Episode):
     """
 
     def __init__(
-        self, attachment: Attachment, *, task: Optional[str] = None, logger: Any = None
+        self,
+        attachment: Attachment,
+        *,
+        task: Optional[str] = None,
+        logger: Any = None,
+        overwrite: bool = False,
     ) -> None:
-        super().__init__(attachment.gate, task=task, logger=logger)
+        super().__init__(attachment.gate, task=task, logger=logger, overwrite=overwrite)
         self.attachment = attachment

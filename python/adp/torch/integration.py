@@ -611,8 +611,18 @@ class _Log:
             log.logger.close()
 
 
+def check_overwrite(overwrite: Any) -> None:
+    """Raises :class:`adp.InputTypeError` unless ``overwrite`` is a bool."""
+    if not isinstance(overwrite, bool):
+        raise InputTypeError(f"overwrite: expected a bool, got {type(overwrite).__name__}")
+
+
 def _open_logger(
-    logger: Any, gate: adp.Gate, task: Optional[str], metadata: Optional[dict[str, Any]]
+    logger: Any,
+    gate: adp.Gate,
+    task: Optional[str],
+    metadata: Optional[dict[str, Any]],
+    overwrite: bool,
 ) -> adp.EpisodeLogger:
     entries = dict(metadata or {})
     if task is not None:
@@ -626,7 +636,7 @@ def _open_logger(
     if isinstance(logger, (str, os.PathLike)):
         path = Path(os.fspath(logger))
         path.parent.mkdir(parents=True, exist_ok=True)
-        return adp.EpisodeLogger(path, gate=gate, metadata=entries or None)
+        return adp.EpisodeLogger(path, gate=gate, metadata=entries or None, overwrite=overwrite)
     raise InputTypeError(
         f"logger: expected an adp.EpisodeLogger or a path, got {type(logger).__name__}"
     )
@@ -646,10 +656,11 @@ class Episode:
     reference loop stops at success). ``decisions`` lists this episode's decisions.
 
     ``logger``: an :class:`adp.EpisodeLogger` or a path (a logger is opened there with
-    the gate's configuration; missing folders are made). Each window is written when it
-    closes: the decision it ran with, the chunk message (the executed actions, or the
-    predicted chunk where the loop reported none), a pose after each executed action
-    (the episode's start pose before the first); ``task`` becomes the log's ``task``
+    the gate's configuration; missing folders are made; an existing file is refused with
+    :class:`adp.LogError` (``errno.EEXIST``) unless ``overwrite=True``). Each window is
+    written when it closes: the decision it ran with, the chunk message (the executed
+    actions, or the predicted chunk where the loop reported none), a pose after each
+    executed action (the episode's start pose before the first); ``task`` becomes the log's ``task``
     metadata (and ``metadata`` more entries). The episode closes the logger when it
     :meth:`end`\\s (also when it is garbage-collected, and at interpreter exit), writing
     the window in progress, whose motion decided nothing; a decision for a window that
@@ -664,11 +675,13 @@ class Episode:
         logger: Any = None,
         task: Optional[str] = None,
         metadata: Optional[dict[str, Any]] = None,
+        overwrite: bool = False,
     ) -> None:
         if not isinstance(gate, adp.Gate):
             raise InputTypeError(f"gate: expected an adp.Gate, got {type(gate).__name__}")
         if task is not None and not isinstance(task, str):
             raise InputTypeError(f"task: expected a string, got {type(task).__name__}")
+        check_overwrite(overwrite)
         gate.reset()
         self.gate = gate
         self.task = task
@@ -682,7 +695,7 @@ class Episode:
         self._log: Optional[_Log] = None
         self._finalizer: Optional[weakref.finalize[Any, Any]] = None
         if logger is not None:
-            self._log = _Log(_open_logger(logger, gate, task, metadata))
+            self._log = _Log(_open_logger(logger, gate, task, metadata, overwrite))
             self._finalizer = weakref.finalize(self, _Log.finish, self._log, self._window)
 
     @property

@@ -4,6 +4,7 @@ that ``adp-cli replay`` audits window by window."""
 
 from __future__ import annotations
 
+import errno
 import json
 import subprocess
 import sys
@@ -187,6 +188,44 @@ def test_a_logged_batched_rollout_replays_and_its_audit_agrees(
         replayed = adp.replay(str(tmp_path / name), config=str(config))
         pruned += sum(d.pruned for d in replayed.decisions[:6])
     assert 0 < pruned < 24  # the gate decided both ways
+
+
+def test_a_rerun_refuses_the_logs_it_would_replace_unless_overwrite(
+    lr: SimpleNamespace, tmp_path: Path
+) -> None:
+    """The second run of the same pattern stops at its first call with errno EEXIST and
+    the first run's log intact; with overwrite=True it replaces the log."""
+    policy = lr.smolvla(seed=8)
+    pattern = str(tmp_path / "ep{episode}.mcap")
+    position = lambda b: b["observation.state"][:, :3]  # noqa: E731
+
+    def run(**overwrite: Any) -> Any:
+        handle = adp_lerobot.attach(policy, pose=position, logger=pattern, stats=STATS, **overwrite)
+        try:
+            policy.reset()
+            for step in range(9):
+                with torch.inference_mode():
+                    policy.select_action(lr.batch(policy, seed=step))
+            policy.reset()  # ends the episode: its log is complete
+        finally:
+            handle.detach()
+        return handle
+
+    run()
+    log = tmp_path / "ep1.mcap"
+    before = log.read_bytes()
+    with pytest.raises(adp.LogError, match="overwrite=True") as caught:
+        run()
+    assert caught.value.errno == errno.EEXIST
+    assert log.read_bytes() == before
+    with pytest.raises(adp.InputTypeError, match="overwrite: expected a bool"):
+        adp_lerobot.attach(policy, pose=position, logger=pattern, stats=STATS, overwrite=1)
+    assert adp_lerobot.attachment(policy) is None  # the refused attach patched nothing
+    handle = run(overwrite=True)
+    assert log.read_bytes() != before  # a new file (its writer's start time differs)
+    r = adp.replay(str(log))
+    assert (r.report["audit"], r.report["logged"]) == ("agrees", 1)
+    assert r.decisions[0].delta == handle.decisions[0][0].delta
 
 
 def test_one_logger_holds_one_episode_of_one_environment(

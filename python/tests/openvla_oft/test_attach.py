@@ -5,6 +5,8 @@ against the unpruned model with the dropped patches masked out, detach, errors."
 
 from __future__ import annotations
 
+import errno
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -307,6 +309,34 @@ def test_detach_restores_the_instance(model: Any) -> None:
         assert vars(model)["predict_action"] is marker
     finally:
         del model.predict_action
+
+
+def test_a_rerun_refuses_the_logs_it_would_replace_unless_overwrite(
+    model: Any, tmp_path: Path
+) -> None:
+    pattern = str(tmp_path / "logs" / "{task}" / "{episode:03d}.mcap")
+    log = tmp_path / "logs" / "stack" / "001.mcap"
+    with openvla_oft.attach(model, log=pattern) as handle:
+        handle.episode(task="stack").end()
+    before = log.read_bytes()
+    with openvla_oft.attach(model, log=pattern) as handle:
+        with pytest.raises(adp.LogError, match="overwrite=True") as caught:
+            handle.episode(task="stack")
+        assert caught.value.errno == errno.EEXIST
+        assert handle.current_episode is None
+        handle.episode(task="place").end()  # another task's log is new: written
+    assert log.read_bytes() == before
+    assert (tmp_path / "logs" / "place" / "001.mcap").is_file()
+    with pytest.raises(adp.InputTypeError, match="overwrite: expected a bool"):
+        openvla_oft.attach(model, log=pattern, overwrite="no")
+    assert openvla_oft.attachment(model) is None
+    with openvla_oft.attach(model, log=pattern, overwrite=True) as handle:
+        episode = handle.episode(task="stack")
+        assert episode.logger is not None
+        assert episode.logger.path == log
+        episode.next_chunk([0.1, 0.2, 0.3])  # the start pose: logged, unlike the first run
+        episode.end()
+    assert len(log.read_bytes()) > len(before)  # replaced by the new run's log
 
 
 def test_a_model_dropped_while_attached_is_freed(

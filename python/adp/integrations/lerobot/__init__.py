@@ -542,6 +542,7 @@ def attach(
     actions: ActionSpec = None,
     window: Optional[int] = None,
     logger: LoggerSpec = None,
+    overwrite: bool = False,
 ) -> Attachment:
     """Attaches ADP to a LeRobot ``SmolVLAPolicy``, ``PI0Policy`` or ``PI05Policy`` and
     returns the :class:`Attachment` (its ``detach()`` restores the policy).
@@ -566,7 +567,9 @@ def attach(
     ``n_action_steps``, or 8 when that is 1). ``logger``: an :class:`adp.EpisodeLogger`
     (one episode of one environment), a path pattern with ``{episode}`` and ``{env}``
     (``"runs/ep{episode}_env{env}.mcap"``) or a callable ``(episode, env) -> path``:
-    each window's poses, executed actions and decision, for ``adp-cli replay``.
+    each window's poses, executed actions and decision, for ``adp-cli replay``. A log
+    path that exists already is refused (:class:`adp.LogError`, ``errno.EEXIST``, when
+    its episode starts) unless ``overwrite=True``.
 
     Raises :class:`adp.InputTypeError` for another policy, a compiled one
     (``compile_model=True``), a scoring layer of an unknown type (or adapted in a way
@@ -578,6 +581,7 @@ def attach(
     """
     if positions not in ("compact", "original"):
         raise InvalidValueError(f"positions: expected 'compact' or 'original', got {positions!r}")
+    kit.check_overwrite(overwrite)
     running = resolve(policy)
     kind = identify(running)
     if running in _attached:
@@ -631,7 +635,15 @@ def attach(
                 statistics.check("action", "ACTION")
     steps = _window(window, int(cfg.n_action_steps))
     metadata = {"policy": kind.name, "integration": "adp.integrations.lerobot"}
-    windows = Windows(given or [gate], steps, reader, logger, fixed=bool(given), metadata=metadata)
+    windows = Windows(
+        given or [gate],
+        steps,
+        reader,
+        logger,
+        fixed=bool(given),
+        metadata=metadata,
+        overwrite=overwrite,
+    )
     handle = Attachment(kind, _selector(kind, ratio, split), windows, positions)
     handle._install()
     _attached[running] = handle

@@ -84,7 +84,8 @@ class Windows:
 
     ``gates``: the gate of environment 0, or one per environment (``fixed``); ``window``
     executed actions per window; ``reader`` reads poses and actions; ``logger`` the
-    attachment's logger spec (see :func:`log_path`), ``metadata`` the logs' entries."""
+    attachment's logger spec (see :func:`log_path`), ``metadata`` the logs' entries,
+    ``overwrite`` whether an existing log file is replaced."""
 
     def __init__(
         self,
@@ -95,6 +96,7 @@ class Windows:
         *,
         fixed: bool = False,
         metadata: Optional[dict[str, Any]] = None,
+        overwrite: bool = False,
     ) -> None:
         check_logger(logger)
         self.gate = gates[0]
@@ -106,6 +108,7 @@ class Windows:
         self.window = window
         self.reader = reader
         self.logger = logger
+        self.overwrite = overwrite
         self.metadata = dict(metadata or {})
         self.source = str(self.gate.config["source"])
         self.episodes: list[kit.Episode] = []
@@ -196,7 +199,9 @@ class Windows:
                     f"this batch has {n}; pass a path pattern "
                     '("run/ep{episode}_env{env}.mcap") to record every one'
                 )
-            episode = kit.Episode(gate, logger=log, task=task, metadata=meta)
+            episode = kit.Episode(
+                gate, logger=log, task=task, metadata=meta, overwrite=self.overwrite
+            )
             self.episodes.append(episode)
             p, q = self._poses[b]
             episode.next_chunk(p, q)
