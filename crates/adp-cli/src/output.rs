@@ -10,7 +10,10 @@
 //!   temporary file in the folder of the file it replaces and renamed into place on
 //!   [`Pending::commit`]: a run that fails half-way leaves the target as it was. A
 //!   symbolic link is followed (the file it points to is replaced, the link stays);
-//!   the replaced file's mode and owner are kept. Anything that is not a regular file
+//!   the replaced file's mode and owner are kept. A file with more than one hard link
+//!   is not renamed over (that would cut it from its other names): the finished
+//!   temporary file is copied into it on commit, so every name sees the new contents.
+//!   Anything that is not a regular file
 //!   (a character device, a named pipe, the process's own stdout or stderr, even when
 //!   they are redirected to a file) is opened and written in place, never renamed
 //!   over.
@@ -153,8 +156,13 @@ pub fn remove_temporary_files() -> MutexGuard<'static, Vec<PathBuf>> {
 /// Where an output's bytes go.
 #[derive(Debug)]
 enum Sink {
-    /// A temporary file, renamed onto `target` (the file a link points to) on commit.
-    Replace { temp: PathBuf, target: PathBuf },
+    /// A temporary file, renamed onto `target` (the file a link points to) on commit,
+    /// or copied into it when `target` has other hard links (`linked`).
+    Replace {
+        temp: PathBuf,
+        target: PathBuf,
+        linked: bool,
+    },
     /// The file itself, written in place (not a regular file, or the process's stdout
     /// or stderr).
     InPlace,
@@ -213,6 +221,30 @@ fn standard_stream(meta: &Metadata) -> Option<File> {
 #[cfg(not(unix))]
 fn standard_stream(_meta: &Metadata) -> Option<File> {
     None
+}
+
+/// Whether `meta`'s file has more than one name (hard links).
+fn hard_linked(meta: &Metadata) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        meta.nlink() > 1
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = meta;
+        false
+    }
+}
+
+/// Copies the finished temporary file `temp` into `target` in place (same inode, so
+/// its other hard links see the new contents) and flushes it to disk.
+fn copy_into(temp: &Path, target: &Path) -> std::io::Result<()> {
+    let mut from = File::open(temp)?;
+    let mut to = OpenOptions::new().write(true).open(target)?;
+    let n = std::io::copy(&mut from, &mut to)?;
+    to.set_len(n)?;
+    to.sync_all()
 }
 
 /// Gives the temporary file the mode and, where the process may, the owner of the file
@@ -295,6 +327,7 @@ impl Pending {
             sink: Sink::Replace {
                 temp,
                 target: resolved,
+                linked: existing.as_ref().is_some_and(hard_linked),
             },
             shown,
             file: Some(BufWriter::new(file)),
@@ -351,9 +384,19 @@ impl Pending {
                     .with_context(|| format!("cannot write {shown}"))?;
             }
         }
-        if let Sink::Replace { temp, target } = &self.sink {
+        if let Sink::Replace {
+            temp,
+            target,
+            linked,
+        } = &self.sink
+        {
             let mut temps = temporary();
-            std::fs::rename(temp, target).with_context(|| format!("cannot write {shown}"))?;
+            if *linked {
+                copy_into(temp, target).with_context(|| format!("cannot write {shown}"))?;
+                let _ = std::fs::remove_file(temp);
+            } else {
+                std::fs::rename(temp, target).with_context(|| format!("cannot write {shown}"))?;
+            }
             temps.retain(|t| t != temp);
             drop(temps);
             self.sink = Sink::InPlace;

@@ -177,6 +177,60 @@ fn a_replaced_file_keeps_its_mode_and_owner() {
     assert_eq!(m.uid(), own_uid(), "owned by whoever ran it");
 }
 
+#[test]
+fn a_hard_linked_output_is_written_into_so_every_name_sees_it() {
+    let dir = TempDir::new("out-hardlink");
+    let log = log_file(&dir);
+    let names = ["report.jsonl", "plot.svg", "out.mcap"];
+    for name in names {
+        let p = dir.file(name, b"old");
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o640)).unwrap();
+        std::fs::hard_link(&p, dir.path(&format!("{name}.other"))).unwrap();
+    }
+    let inodes: Vec<u64> = names
+        .iter()
+        .map(|n| std::fs::metadata(dir.path(n)).unwrap().ino())
+        .collect();
+    let r = run([
+        "replay",
+        s(&log),
+        "--report",
+        s(&dir.path("report.jsonl")),
+        "--plot",
+        s(&dir.path("plot.svg")),
+        "--write",
+        s(&dir.path("out.mcap")),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    for (name, ino) in names.iter().zip(inodes) {
+        let m = std::fs::metadata(dir.path(name)).unwrap();
+        assert_eq!(
+            m.ino(),
+            ino,
+            "{name}: the same file, not a new one renamed over it"
+        );
+        assert_eq!(m.nlink(), 2, "{name}");
+        assert_eq!(m.mode() & 0o7777, 0o640, "{name}");
+        let here = std::fs::read(dir.path(name)).unwrap();
+        assert!(here.len() > 3, "{name} was written");
+        let other = std::fs::read(dir.path(&format!("{name}.other"))).unwrap();
+        assert_eq!(here, other, "{name}: its other name sees the new contents");
+    }
+    // What was written is the same as into a file of one name.
+    let r = run(["replay", s(&log), "--report", s(&dir.path("single.jsonl"))]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(
+        std::fs::read(dir.path("single.jsonl")).unwrap(),
+        std::fs::read(dir.path("report.jsonl")).unwrap()
+    );
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path("."))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+}
+
 /// The uid this test runs as (the owner of a file it creates).
 fn own_uid() -> u32 {
     let d = TempDir::new("out-uid");
