@@ -137,6 +137,21 @@ fn links_are_followed_and_stdout_is_written_in_place() {
     assert!(text.trim_end().ends_with('}'), "the row follows it: {text}");
 }
 
+/// Replays `log` with `--report report.jsonl --plot plot.svg --write out.mcap` in `dir`.
+fn replay_into_every_output(dir: &TempDir, log: &Path) {
+    let r = run([
+        "replay",
+        s(log),
+        "--report",
+        s(&dir.path("report.jsonl")),
+        "--plot",
+        s(&dir.path("plot.svg")),
+        "--write",
+        s(&dir.path("out.mcap")),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}
+
 #[test]
 fn a_replaced_file_keeps_its_mode_and_owner() {
     let dir = TempDir::new("out-mode");
@@ -153,17 +168,7 @@ fn a_replaced_file_keeps_its_mode_and_owner() {
         let _ = std::os::unix::fs::chown(&p, Some(1234), Some(5678));
     }
     let owner = std::fs::metadata(dir.path("report.jsonl")).unwrap();
-    let r = run([
-        "replay",
-        s(&log),
-        "--report",
-        s(&dir.path("report.jsonl")),
-        "--plot",
-        s(&dir.path("plot.svg")),
-        "--write",
-        s(&dir.path("out.mcap")),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    replay_into_every_output(&dir, &log);
     for (name, mode) in cases {
         let m = std::fs::metadata(dir.path(name)).unwrap();
         assert_ne!(m.len(), 3, "{name} was replaced");
@@ -191,17 +196,7 @@ fn a_hard_linked_output_is_written_into_so_every_name_sees_it() {
         .iter()
         .map(|n| std::fs::metadata(dir.path(n)).unwrap().ino())
         .collect();
-    let r = run([
-        "replay",
-        s(&log),
-        "--report",
-        s(&dir.path("report.jsonl")),
-        "--plot",
-        s(&dir.path("plot.svg")),
-        "--write",
-        s(&dir.path("out.mcap")),
-    ]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
+    replay_into_every_output(&dir, &log);
     for (name, ino) in names.iter().zip(inodes) {
         let m = std::fs::metadata(dir.path(name)).unwrap();
         assert_eq!(
