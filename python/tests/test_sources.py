@@ -8,6 +8,7 @@ import io
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,42 @@ for p in sys.argv[1:]:
     assert out.stdout.split("\n")[:3] == ["refused True"] * 3
     # The pipe's bytes can still be replayed through a file object, read once.
     assert fifo.is_fifo()
+
+
+def test_a_path_is_opened_once_and_read_through_that_handle(tmp_path: Path) -> None:
+    """The file adp.replay checked is the file it reads: the path is swapped for another
+    log (then for a named pipe) after adp.replay opened it and before it reads (from the
+    config note's warning, raised in between); the replay reads what it opened."""
+    path = tmp_path / "episode.mcap"
+    path.write_bytes(EXAMPLE.read_bytes())
+    reference = {"decision_method": "adjacent", "L_eff": 0.15}  # L_eff: a note
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        expected = [d.delta for d in adp.replay(EXAMPLE, config=reference).decisions]
+        other = tmp_path / "other.mcap"
+        with adp.EpisodeLogger(other) as log:  # another episode: one chunk of other motion
+            log.pose([0.0, 0.0, 0.0])
+            log.chunk(np.full((8, 7), 0.02))
+            for i in range(1, 9):
+                log.pose([0.02 * i, 0.0, 0.0])
+        assert [d.delta for d in adp.replay(other, config=reference).decisions] != expected
+
+    def swap_for_other(*_: object, **__: object) -> None:
+        os.replace(other, path)
+
+    def swap_for_pipe(*_: object, **__: object) -> None:
+        path.unlink()
+        os.mkfifo(path)  # no writer: reading it would block
+
+    for swap in (swap_for_other, swap_for_pipe):
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = swap
+            r = adp.replay(path, config=reference)
+        assert [d.delta for d in r.decisions] == expected
+        assert r.report["path"] == str(path)
+        path.unlink()
+        path.write_bytes(EXAMPLE.read_bytes())
 
 
 class Generous(io.RawIOBase):

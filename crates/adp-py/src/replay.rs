@@ -178,9 +178,17 @@ fn source_of(
         let path: PathBuf = path.extract().map_err(|_| {
             errors::input_type("source", "a bytes path is not supported; pass a str path")
         })?;
-        regular_file(&path)?;
         let label = label.unwrap_or_else(|| path.display().to_string());
-        return Ok((LogSource::Path(path), label));
+        return Ok(match open_regular(&path)? {
+            Some(file) => (
+                LogSource::File {
+                    label: path.display().to_string(),
+                    file: Arc::new(file),
+                },
+                label,
+            ),
+            None => (LogSource::Path(path), label),
+        });
     }
     if let Ok(view) = obj.cast::<pyo3::types::PyMemoryView>() {
         let bytes = py
@@ -255,20 +263,41 @@ fn source_of(
     ))
 }
 
-/// Refuses a path that is not a regular file (after links): a named pipe, a device or a
-/// socket would block the replay in `open()` or be read twice. Their bytes can still be
-/// replayed through a file object (`open(path, "rb")`), read once.
-fn regular_file(path: &std::path::Path) -> PyResult<()> {
-    let shown = || adp_core::error::brief(&path.display().to_string());
-    match std::fs::metadata(path) {
-        Ok(m) if !m.is_file() && !m.is_dir() => Err(LogError::new_err(format!(
-            "{}: not a regular file (a named pipe, device or socket); adp.replay reads \
-             regular files, or a stream passed as a file object (open(path, 'rb'))",
-            shown()
-        ))),
-        // A missing file, a folder: the replay's own error says so.
-        _ => Ok(()),
+/// Opens the log at `path` once, the handle the replay then reads, and refuses it when
+/// it is not a regular file (after links): a named pipe, a device or a socket would
+/// block the replay or be read twice. The file is opened without blocking (a named pipe
+/// with no writer opens at once) and its kind is read from the open handle, so a path
+/// swapped for a pipe between a check and the open cannot block the replay. Their bytes
+/// can still be replayed through a file object (`open(path, "rb")`), read once. `None`
+/// for a path that cannot be opened or is a folder: the replay's own error says so.
+fn open_regular(path: &std::path::Path) -> PyResult<Option<std::fs::File>> {
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(rustix::fs::OFlags::NONBLOCK.bits() as i32);
     }
+    let Ok(file) = options.open(path) else {
+        return Ok(None);
+    };
+    let shown = || adp_core::error::brief(&path.display().to_string());
+    match file.metadata() {
+        Ok(m) if m.is_file() => {}
+        Ok(m) if m.is_dir() => return Ok(None),
+        _ => {
+            return Err(LogError::new_err(format!(
+                "{}: not a regular file (a named pipe, device or socket); adp.replay reads \
+                 regular files, or a stream passed as a file object (open(path, 'rb'))",
+                shown()
+            )));
+        }
+    }
+    #[cfg(unix)]
+    rustix::fs::fcntl_getfl(&file)
+        .and_then(|flags| rustix::fs::fcntl_setfl(&file, flags - rustix::fs::OFlags::NONBLOCK))
+        .map_err(|e| LogError::new_err(format!("{}: cannot read the file: {e}", shown())))?;
+    Ok(Some(file))
 }
 
 /// An error of the replay as a Python exception: a config error as `adp.ConfigError`,
