@@ -12,7 +12,9 @@ use crate::motion::Distance;
 use crate::rule::{Middle, RuleKind};
 use crate::{Error, Result};
 
-/// The reference implementation's config keys that the gate and selector read.
+/// The reference implementation's config keys that the gate and selector read: its two
+/// switches, then the gate's keys, then the selector's (the order the two slices below
+/// are cut from).
 pub const REFERENCE_KEYS: [&str; 13] = [
     "qk_keep_enabled",
     "use_dynamic_visual_strategy",
@@ -194,19 +196,10 @@ impl Config {
 }
 
 /// The reference's gate keys: what static pruning (or no pruning) leaves without effect.
-const REFERENCE_GATE_KEYS: [&str; 8] = [
-    "decision_method",
-    "adjacent_extrema_window",
-    "adjacent_last_state",
-    "initial_state",
-    "delta_method",
-    "min_delta_pos",
-    "limit_consecutive_pruned_enabled",
-    "limit_max_consecutive_pruned",
-];
+const REFERENCE_GATE_KEYS: &[&str] = REFERENCE_KEYS.split_at(2).1.split_at(8).0;
 
 /// The reference's selector keys: what turning pruning off leaves without effect.
-const REFERENCE_SELECTOR_KEYS: [&str; 3] = ["qk_keep_ratio", "qk_keep_split", "qk_layer"];
+const REFERENCE_SELECTOR_KEYS: &[&str] = REFERENCE_KEYS.split_at(10).1;
 
 /// Applies `qk_keep_enabled` and `use_dynamic_visual_strategy` as the reference's loop
 /// does (see [`Config::from_reference`]) and notes the keys they leave without effect.
@@ -255,13 +248,13 @@ fn switches(
         reset: false,
         ..gate.clone()
     };
-    for key in REFERENCE_GATE_KEYS {
+    for &key in REFERENCE_GATE_KEYS {
         if map.contains_key(key) {
             note(key, message);
         }
     }
     if !enabled {
-        for key in REFERENCE_SELECTOR_KEYS {
+        for &key in REFERENCE_SELECTOR_KEYS {
             if map.contains_key(key) {
                 note(key, message);
             }
@@ -303,5 +296,28 @@ fn parse_split(v: &Value) -> Option<Vec<f64>> {
         Value::Array(items) => items.iter().map(Value::as_f64).collect(),
         Value::Number(n) => n.as_f64().map(|w| vec![w, 1.0 - w]),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_key_groups_are_cut_where_the_switches_and_the_selector_begin() {
+        assert_eq!(
+            REFERENCE_KEYS[..2],
+            ["qk_keep_enabled", "use_dynamic_visual_strategy"]
+        );
+        assert!(REFERENCE_GATE_KEYS.iter().all(|k| !k.starts_with("qk_")));
+        assert_eq!(REFERENCE_GATE_KEYS.len(), 8);
+        assert!(REFERENCE_SELECTOR_KEYS.iter().all(|k| k.starts_with("qk_")));
+        let whole: Vec<&str> = REFERENCE_KEYS[..2]
+            .iter()
+            .chain(REFERENCE_GATE_KEYS)
+            .chain(REFERENCE_SELECTOR_KEYS)
+            .copied()
+            .collect();
+        assert_eq!(whole, REFERENCE_KEYS);
     }
 }
