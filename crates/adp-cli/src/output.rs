@@ -60,8 +60,12 @@ fn file_id(path: &Path) -> Option<FileId> {
     }
 }
 
-/// Where a file that may not exist yet would be: its folder, canonical, and its name.
+/// Where a file that may not exist yet would be written: its symbolic links followed
+/// (a dangling link is written through, see [`Pending::create`]), then its folder,
+/// canonical, and its name.
 fn destination(path: &Path) -> Option<PathBuf> {
+    let path = follow_links(path).ok()?;
+    let path = path.as_path();
     let name = path.file_name()?;
     let parent = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -201,6 +205,17 @@ fn follow_links(path: &Path) -> Result<PathBuf> {
     bail!("{}: too many levels of symbolic links", path.display())
 }
 
+/// The part of an output's name its temporary file's name starts with: the whole name
+/// up to 64 bytes (cut at a character), so that a target whose name is near the file
+/// system's limit (255 bytes) still gets a temporary file beside it.
+fn temporary_stem(name: &str) -> &str {
+    let mut end = name.len().min(64);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    &name[..end]
+}
+
 /// This process's stdout or stderr, duplicated, when `meta` is the file it writes to
 /// (`--report /dev/stdout`, or a path of the file stdout is redirected to): written in
 /// place, at the stream's own offset.
@@ -310,7 +325,7 @@ impl Pending {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
         let temp = folder.join(format!(
             ".{}.{}-{n}.tmp",
-            name.to_string_lossy(),
+            temporary_stem(&name.to_string_lossy()),
             std::process::id()
         ));
         let file = {
@@ -532,6 +547,43 @@ mod tests {
         assert!(check(&inputs, &[named("--write", &x), named("--plot", &x)]).is_err());
         assert!(check(&inputs, &[named("--plot", &d)]).is_err(), "a folder");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn dangling_links_are_compared_where_they_write() {
+        let d = dir("dangling");
+        std::fs::create_dir(d.join("sub")).unwrap();
+        let target = d.join("target.svg");
+        let link = d.join("dl.svg");
+        std::os::unix::fs::symlink("target.svg", &link).unwrap();
+        let other = d.join("sub").join("dl2.svg");
+        std::os::unix::fs::symlink("../target.svg", &other).unwrap();
+        let inputs: [Named<'_>; 0] = [];
+        for (a, b) in [(&link, &target), (&target, &link), (&link, &other)] {
+            let err = check(&inputs, &[named("--plot", a), named("--report", b)]).unwrap_err();
+            assert!(err.to_string().contains("same file"), "{err}");
+        }
+        let elsewhere = d.join("elsewhere.svg");
+        assert!(
+            check(
+                &inputs,
+                &[named("--plot", &link), named("--report", &elsewhere)]
+            )
+            .is_ok()
+        );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn temporary_names_stay_short_and_whole_characters() {
+        let long = "r".repeat(250);
+        assert_eq!(temporary_stem(&long).len(), 64);
+        assert_eq!(temporary_stem("plot.svg"), "plot.svg");
+        let wide = "é".repeat(40); // 80 bytes, 2 each: cut between two characters
+        assert_eq!(temporary_stem(&wide), "é".repeat(32));
+        let odd = format!("a{}", "é".repeat(40)); // a boundary at 63, not 64
+        assert_eq!(temporary_stem(&odd).len(), 63);
     }
 
     #[test]

@@ -226,6 +226,22 @@ fn a_hard_linked_output_is_written_into_so_every_name_sees_it() {
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }
 
+#[test]
+fn an_output_whose_name_is_near_the_limit_is_written() {
+    let dir = TempDir::new("out-long-name");
+    let log = log_file(&dir);
+    let name = format!("{}.jsonl", "r".repeat(249)); // 255 bytes, the usual NAME_MAX
+    let r = run(["replay", s(&log), "--report", s(&dir.path(&name))]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let report = std::fs::read_to_string(dir.path(&name)).unwrap();
+    assert!(report.contains("\"outcome\":\"success\""), "{report}");
+    let names: Vec<String> = std::fs::read_dir(&dir.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+}
+
 /// The uid this test runs as (the owner of a file it creates).
 fn own_uid() -> u32 {
     let d = TempDir::new("out-uid");
