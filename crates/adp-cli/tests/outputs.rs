@@ -242,6 +242,29 @@ fn an_output_whose_name_is_near_the_limit_is_written() {
     assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
 }
 
+#[test]
+fn a_full_disk_is_said_once_per_cause() {
+    let dir = TempDir::new("out-full");
+    let log = log_file(&dir);
+    for flag in ["--write", "--report", "--plot"] {
+        let r = run(["replay", s(&log), flag, "/dev/full"]);
+        assert_eq!(r.code, 2, "{flag}: {}", r.stderr);
+        let line = r
+            .stderr
+            .lines()
+            .find(|l| l.contains("/dev/full"))
+            .unwrap_or_else(|| panic!("{flag}: {}", r.stderr));
+        assert!(line.contains("No space left on device"), "{flag}: {line}");
+        let causes: Vec<&str> = line.split(": ").collect();
+        for (i, c) in causes.iter().enumerate() {
+            assert!(
+                !causes[..i].contains(c),
+                "{flag}: {c:?} said twice in {line}"
+            );
+        }
+    }
+}
+
 /// The uid this test runs as (the owner of a file it creates).
 fn own_uid() -> u32 {
     let d = TempDir::new("out-uid");

@@ -22,8 +22,9 @@ pub enum Error {
         /// What the operating system said.
         source: std::io::Error,
     },
-    /// The MCAP library reported an error while writing.
-    #[error("MCAP: {0}")]
+    /// The MCAP library reported an error while writing (its words are the source, next
+    /// in the chain of causes: `MCAP: I/O error …: No space left on device`).
+    #[error("MCAP")]
     Mcap(#[from] mcap::McapError),
     /// JSON serialization failed.
     #[error("JSON: {0}")]

@@ -60,7 +60,7 @@ impl From<Bridge> for PyErr {
             Bridge::Log(e @ adp_log::Error::Invalid { .. }) => {
                 InvalidValueError::new_err(e.to_string())
             }
-            Bridge::Log(e) => LogError::new_err(e.to_string()),
+            Bridge::Log(e) => LogError::new_err(format!("{:#}", anyhow::Error::from(e))),
         }
     }
 }
