@@ -72,7 +72,7 @@ pub struct TopicArgs {
     #[arg(long, value_name = "ROLE=PATH")]
     pub field: Vec<String>,
     /// The most memory, in MiB, the reader holds besides the record it reads: events
-    /// waiting to be put in log-time order, schemas and channels (default 256); a log
+    /// waiting to be put in log-time order, schemas, channels, metadata (default 256); a log
     /// that needs more is refused, naming the record that went over.
     #[arg(long, value_name = "MIB", default_value_t = (adp_log::DEFAULT_MAX_MEMORY >> 20) as u64,
           value_parser = clap::value_parser!(u64).range(1..=1 << 20))]

@@ -273,6 +273,20 @@ impl<W: Write + Seek> Sink for CopySink<W> {
         }
     }
 
+    fn admit_metadata(&mut self, name: &str, cost: usize, at: u64) -> bool {
+        if cost <= self.budget {
+            return true; // parsed, written and dropped: held one record at a time
+        }
+        self.fail(Error::OverBudget(format!(
+            "the metadata record {} at byte {at} ({cost} bytes parsed) goes over the copy's \
+             memory budget of {} MiB; raise it with --max-memory MIB if the log is meant to \
+             be so",
+            crate::reader::short(name),
+            self.budget >> 20
+        )));
+        false
+    }
+
     fn metadata(&mut self, m: records::Metadata) {
         match open(&mut self.out, None).and_then(|w| Ok(w.write_metadata(&m)?)) {
             Ok(()) => self.report_counts.3 += 1,

@@ -145,7 +145,7 @@ struct EventSink {
     notes: Vec<String>,
     /// [`ReadOptions::max_memory`].
     budget: usize,
-    /// Bytes of the schemas and channels held.
+    /// Bytes of the schemas, channels and adp metadata held.
     held: usize,
     /// Which record went over the budget, once one has.
     over_budget: Option<String>,
@@ -175,7 +175,7 @@ fn without_position(message: &str) -> &str {
 }
 
 /// A name as a message shows it: at most 80 characters.
-fn short(name: &str) -> String {
+pub(crate) fn short(name: &str) -> String {
     match name.char_indices().nth(80) {
         Some((at, _)) => format!("{}… ({} bytes)", &name[..at], name.len()),
         None => name.to_string(),
@@ -232,7 +232,7 @@ impl EventSink {
         if self.over_budget.is_none() {
             self.over_budget = Some(format!(
                 "{} goes over the reader's memory budget of {} MiB ({} bytes held: {} of \
-                 schemas and channels, {} of events waiting to be put in log-time order); \
+                 schemas, channels and metadata, {} of events waiting to be put in log-time order); \
                  raise it with --max-memory MIB if the log is meant to be so",
                 what(),
                 self.budget >> 20,
@@ -332,8 +332,9 @@ impl Sink for EventSink {
             Some(s) if s.name == name && s.encoding == encoding && s.data == data => {}
             Some(s) => {
                 let n = format!(
-                    "schema id {id} is defined twice differently ({} and {name}); the first is used",
-                    s.name
+                    "schema id {id} is defined twice differently ({} and {}); the first is used",
+                    short(&s.name),
+                    short(name)
                 );
                 self.note(n);
             }
@@ -365,7 +366,9 @@ impl Sink for EventSink {
             if self.channels[i].record != c {
                 let n = format!(
                     "channel id {} is defined twice differently ({} and {}); the first is used",
-                    c.id, self.channels[i].record.topic, c.topic
+                    c.id,
+                    short(&self.channels[i].record.topic),
+                    short(&c.topic)
                 );
                 self.note(n);
             }
@@ -517,10 +520,24 @@ impl Sink for EventSink {
         }
     }
 
+    fn admit_metadata(&mut self, name: &str, cost: usize, at: u64) -> bool {
+        if name != METADATA_NAME {
+            // Only its name is kept: the map is never parsed.
+            if self.other_metadata.len() < MAX_NOTES {
+                self.other_metadata.push(short(name));
+            }
+            return false;
+        }
+        // The adp metadata is kept whole (merged record after record): counted.
+        self.hold(cost, || {
+            format!("the metadata record {METADATA_NAME} at byte {at} ({cost} bytes parsed)")
+        })
+    }
+
     fn metadata(&mut self, m: records::Metadata) {
         if m.name != METADATA_NAME {
             if self.other_metadata.len() < MAX_NOTES {
-                self.other_metadata.push(m.name);
+                self.other_metadata.push(short(&m.name));
             }
             return;
         }

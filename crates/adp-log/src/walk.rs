@@ -150,6 +150,12 @@ pub(crate) trait Sink {
     fn schema(&mut self, id: u16, name: &str, encoding: &str, data: &[u8]);
     fn channel(&mut self, channel: records::Channel);
     fn message(&mut self, header: &MessageHeader, data: &[u8]);
+    /// Before a metadata record is parsed: its name, and what parsing it costs in memory
+    /// ([`metadata_cost`]); `false` leaves it unparsed (a sink that needs only the name,
+    /// or a record over the sink's budget).
+    fn admit_metadata(&mut self, _name: &str, _cost: usize, _at: u64) -> bool {
+        true
+    }
     fn metadata(&mut self, _metadata: records::Metadata) {}
     fn attachment(&mut self, _header: &records::AttachmentHeader, _data: &[u8]) {}
     fn statistics(&mut self, _statistics: records::Statistics) {}
@@ -406,6 +412,34 @@ fn record_name(opcode: u8) -> &'static str {
     }
 }
 
+/// Bytes a parsed entry of a metadata map takes besides its key and value: the two
+/// strings' headers and allocations and the map's node, rounded up.
+const METADATA_ENTRY_BYTES: usize = 128;
+
+/// The name of a metadata record and the memory its parsed map takes (the keys' and
+/// values' bytes plus [`METADATA_ENTRY_BYTES`] per entry), read from the record's length
+/// prefixes without building anything: `name: u32 len + bytes`, then the map's
+/// `u32` byte length and its `(u32 len + key, u32 len + value)` entries. `None` when the
+/// record is malformed (parsing it then says so).
+pub(crate) fn metadata_cost(body: &[u8]) -> Option<(String, usize)> {
+    fn field(bytes: &[u8], at: usize) -> Option<(&[u8], usize)> {
+        let len = u32::from_le_bytes(bytes.get(at..at.checked_add(4)?)?.try_into().ok()?);
+        let start = at + 4;
+        let end = start.checked_add(usize::try_from(len).ok()?)?;
+        Some((bytes.get(start..end)?, end))
+    }
+    let (name, at) = field(body, 0)?;
+    let (map, _) = field(body, at)?;
+    let (mut at, mut cost) = (0, 0usize);
+    while at < map.len() {
+        let (key, next) = field(map, at)?;
+        let (value, next) = field(map, next)?;
+        cost = cost.saturating_add(key.len() + value.len() + METADATA_ENTRY_BYTES);
+        at = next;
+    }
+    Some((String::from_utf8_lossy(name).into_owned(), cost))
+}
+
 fn top_level<S: Sink>(
     opcode: u8,
     body: &[u8],
@@ -427,11 +461,18 @@ fn top_level<S: Sink>(
                 sink.header(&h.profile, &h.library);
             }
         }
-        op::METADATA => match parsed() {
-            Ok(records::Record::Metadata(m)) => sink.metadata(m),
-            Ok(_) => {}
-            Err(d) => sink.damaged(d),
-        },
+        op::METADATA => {
+            if let Some((name, cost)) = metadata_cost(body) {
+                if !sink.admit_metadata(&name, cost, at) {
+                    return;
+                }
+            }
+            match parsed() {
+                Ok(records::Record::Metadata(m)) => sink.metadata(m),
+                Ok(_) => {}
+                Err(d) => sink.damaged(d),
+            }
+        }
         op::ATTACHMENT => match parsed() {
             Ok(records::Record::Attachment { header, data, .. }) => sink.attachment(&header, &data),
             Ok(_) => {}

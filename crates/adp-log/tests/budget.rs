@@ -1,5 +1,5 @@
 //! The reader's byte budget (`ReadOptions::max_memory`): events waiting to be put in
-//! log-time order, schemas and channels are counted in bytes, and a log that would hold
+//! log-time order, schemas, channels and the adp metadata are counted in bytes, and a log that would hold
 //! more stops the reader with a message naming the record that went over, never an
 //! abort on a failed allocation. Real MCAP files, written through the mcap crate with
 //! compressed chunks (so each is small on disk and large in memory).
@@ -123,24 +123,30 @@ fn the_default_budget_is_256_mib() {
     assert_eq!(ReadOptions::default().max_memory, DEFAULT_MAX_MEMORY);
 }
 
+/// `bytes` copied by `--write`'s copy under a budget of `mib` MiB.
+fn copy_under(
+    bytes: &[u8],
+    mib: usize,
+) -> adp_log::Result<(std::io::Cursor<Vec<u8>>, adp_log::CopyReport)> {
+    let options = adp_log::CopyOptions {
+        read: budget(mib),
+        ..adp_log::CopyOptions::default()
+    };
+    adp_log::copy_with_decisions(
+        bytes,
+        std::io::Cursor::new(Vec::new()),
+        Vec::new(),
+        &options,
+    )
+}
+
 #[test]
 fn the_copys_messages_waiting_for_order_are_bounded_by_bytes() {
     // The `--write` copy holds raw messages for reordering, as the reader holds events:
     // the same far-future chunks go over a 4 MiB budget with an error naming the message
     // (nothing half-written is returned), and copy whole within one that holds them.
     let bytes = far_future_chunks(200, 2000);
-    let copy = |mib: usize| {
-        let options = adp_log::CopyOptions {
-            read: budget(mib),
-            ..adp_log::CopyOptions::default()
-        };
-        adp_log::copy_with_decisions(
-            std::io::Cursor::new(&bytes),
-            std::io::Cursor::new(Vec::new()),
-            Vec::new(),
-            &options,
-        )
-    };
+    let copy = |mib: usize| copy_under(&bytes, mib);
     let e = copy(4)
         .map(|_| ())
         .expect_err("over the budget")
@@ -150,4 +156,132 @@ fn the_copys_messages_waiting_for_order_are_bounded_by_bytes() {
     let (out, report) = copy(64).unwrap();
     let copied = read(&out.into_inner(), &ReadOptions::default());
     assert_eq!(copied, (400, None), "{report:?}");
+}
+
+/// `count` metadata records named `name`, each of `entries` distinct small entries.
+fn metadata_records(name: &str, count: usize, entries: usize) -> Vec<u8> {
+    build_mcap(None, None, |w| {
+        for r in 0..count {
+            let metadata = (0..entries)
+                .map(|i| (format!("{r}.{i}"), String::new()))
+                .collect();
+            w.write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata,
+            })
+            .unwrap();
+        }
+    })
+}
+
+#[test]
+fn the_adp_metadata_is_bounded_by_bytes() {
+    // 20 records of 20 000 entries, merged: a few MB on disk, about 55 MB parsed.
+    let bytes = metadata_records("adp", 20, 20_000);
+    let (_, over) = read(&bytes, &budget(16));
+    let over = over.expect("over the budget");
+    assert!(
+        over.starts_with("the metadata record adp at byte "),
+        "{over}"
+    );
+    assert!(over.contains("memory budget of 16 MiB"), "{over}");
+    let (_, over) = read(&bytes, &budget(128));
+    assert_eq!(over, None);
+    // The copy holds one parsed record at a time: each must fit.
+    let copy = |mib: usize| {
+        copy_under(&bytes, mib)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    let e = copy(1).expect_err("one record over the copy's budget");
+    assert!(e.contains("the metadata record adp at byte"), "{e}");
+    assert!(e.contains("copy's memory budget of 1 MiB"), "{e}");
+    assert_eq!(copy(16), Ok(()));
+}
+
+#[test]
+fn other_metadata_is_named_not_held() {
+    // Another tool's metadata: only its name is kept (shown short), its map is not read
+    // into memory, so it costs nothing of the budget however large.
+    let long = format!("vendor{}", "n".repeat(10_000));
+    let bytes = metadata_records(&long, 3, 50_000);
+    let (_, report) = common::read(&bytes, &budget(1));
+    assert_eq!(
+        report.notes.iter().filter(|n| n.contains("budget")).count(),
+        0
+    );
+    assert_eq!(report.other_metadata.len(), 3);
+    for name in &report.other_metadata {
+        assert!(name.starts_with("vendornnn") && name.len() < 200, "{name}");
+        assert!(name.ends_with("(10006 bytes)"), "{name}");
+    }
+    let (_, over) = read(&bytes, &budget(1));
+    assert_eq!(over, None);
+}
+
+/// A log of raw records: the magic, a header, then `records` (opcode, body) as given.
+fn raw_log(records: &[(u8, Vec<u8>)]) -> Vec<u8> {
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    }
+    let mut out = b"\x89MCAP0\r\n".to_vec();
+    let mut header = string("");
+    header.extend(string("test"));
+    for (op, body) in std::iter::once(&(0x01, header)).chain(records) {
+        out.push(*op);
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        out.extend_from_slice(body);
+    }
+    out
+}
+
+#[test]
+fn notes_on_redefined_records_quote_names_short() {
+    // Schema id 9 and channel id 9 each redefined 150 times with another 1 MiB name:
+    // every note says so with the names cut short, and the notes stay small.
+    let string = |s: &str| {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    };
+    let mut records = Vec::new();
+    for i in 0..150 {
+        let name = format!("{i:03}{}", "s".repeat(1 << 20));
+        let mut schema = 9u16.to_le_bytes().to_vec();
+        schema.extend(string(&name));
+        schema.extend(string("jsonschema"));
+        schema.extend(string("{}"));
+        records.push((0x03, schema));
+        let mut channel = 9u16.to_le_bytes().to_vec();
+        channel.extend_from_slice(&9u16.to_le_bytes());
+        channel.extend(string(&format!("/{name}")));
+        channel.extend(string("json"));
+        channel.extend_from_slice(&0u32.to_le_bytes()); // no metadata
+        records.push((0x04, channel));
+    }
+    let bytes = raw_log(&records);
+    let (_, report) = common::read(&bytes, &budget(64));
+    let twice: Vec<&String> = report
+        .notes
+        .iter()
+        .filter(|n| n.contains("is defined twice differently"))
+        .collect();
+    assert!(twice.len() >= 90, "{} notes", twice.len());
+    assert!(twice.iter().any(|n| n.starts_with("schema id 9")));
+    assert!(twice.iter().any(|n| n.starts_with("channel id 9")));
+    let total: usize = report.notes.iter().map(String::len).sum();
+    assert!(total < 100 * 600, "{total} bytes of notes");
+    for n in &twice {
+        assert!(n.len() < 600, "{n}");
+        assert!(
+            n.contains(if n.starts_with("schema") {
+                "(1048579 bytes)"
+            } else {
+                "(1048580 bytes)"
+            }),
+            "{n}"
+        );
+    }
 }
