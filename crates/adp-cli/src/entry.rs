@@ -73,7 +73,7 @@ where
         Err(e) if broken_pipe(&e) => 0,
         Err(e) => {
             let line = format!("Error: {e:#}");
-            eprintln!("{}", crate::render::text::escape_lines(&line));
+            diag!("{}", crate::render::text::escape_lines(&line));
             2
         }
     }

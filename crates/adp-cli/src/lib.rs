@@ -18,6 +18,24 @@
 //! assert_eq!(adp_cli::run(["adp-cli", "--version"]), 0);
 //! ```
 
+/// `eprintln!` that never panics: a line of diagnostics for stderr, dropped when stderr
+/// is closed or full (`2>/dev/full`, `2>&1 | true`), so that the exit code stays the
+/// run's own (0–3), never a panic's 101.
+macro_rules! diag {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
+/// `eprint!` that never panics (see `diag!`).
+macro_rules! diag_text {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 pub mod cli;
 pub mod commands;
 pub mod entry;

@@ -487,7 +487,7 @@ pub fn write_copy(
     let (file, report) = adp_log::copy_with_decisions(reader, file, decisions, &options)
         .with_context(|| format!("cannot write {shown}"))?;
     pending.commit_with(Some(file))?;
-    eprintln!(
+    diag!(
         "wrote {}: {} messages copied, {} replayed decisions on {}",
         crate::render::text::escape(&shown),
         report.messages,

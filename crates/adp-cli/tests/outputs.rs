@@ -265,6 +265,58 @@ fn a_full_disk_is_said_once_per_cause() {
     }
 }
 
+/// Runs adp-cli with stderr onto `stderr` (stdout discarded); its exit code.
+fn code_with_stderr(args: &[&str], stderr: Stdio) -> i32 {
+    let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .status()
+        .unwrap();
+    status.code().unwrap_or(-1)
+}
+
+#[test]
+fn a_full_or_closed_stderr_keeps_the_runs_own_exit_code() {
+    let dir = TempDir::new("out-stderr");
+    let log = log_file(&dir);
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.file("cut.mcap", &bytes[..bytes.len() * 2 / 3]);
+    let missing = dir.path("missing.mcap");
+    let out = dir.path("out.mcap");
+    let cases: [(&[&str], i32); 5] = [
+        (&["replay", s(&missing)], 2),
+        (&["replay", s(&log), "--write", s(&out)], 0),
+        (&["replay", s(&cut), "--json"], 3),
+        (&["inspect", s(&cut)], 3),
+        (&["replay", "--no-such-flag"], 2),
+    ];
+    for (args, code) in cases {
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        assert_eq!(
+            code_with_stderr(args, full.into()),
+            code,
+            "2>/dev/full: {args:?}"
+        );
+        // A pipe whose reader has gone: every write to stderr fails with EPIPE.
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        assert_eq!(
+            code_with_stderr(args, writer.into()),
+            code,
+            "closed stderr: {args:?}"
+        );
+    }
+    assert!(
+        std::fs::metadata(&out).unwrap().len() > 0,
+        "--write wrote its file"
+    );
+}
+
 /// The uid this test runs as (the owner of a file it creates).
 fn own_uid() -> u32 {
     let d = TempDir::new("out-uid");

@@ -37,7 +37,7 @@ pub fn run(args: &InspectArgs) -> Result<Outcome> {
     Ok(match Integrity::of_report(&report) {
         Integrity::Damaged(why) => {
             let line = format!("warning: {}: {why}", args.file.display());
-            eprintln!("{}", escape_lines(&line));
+            diag!("{}", escape_lines(&line));
             Outcome::Damaged
         }
         _ => Outcome::Success,

@@ -34,7 +34,7 @@ pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
     };
     let Configured { mut options, notes } = ReplayOptions::configure(choice)?;
     for note in &notes {
-        eprintln!("{}", escape_lines(&format!("warning: config: {note}")));
+        diag!("{}", escape_lines(&format!("warning: config: {note}")));
     }
     options.cost.model = args.model.clone();
     if let Some(ratio) = args.ratio {
@@ -155,7 +155,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             }
             if damage.is_some() {
                 // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
-                eprintln!("{}", escape_lines(&format!("error: {label}: {e:#}")));
+                diag!("{}", escape_lines(&format!("error: {label}: {e:#}")));
                 return Ok(Outcome::Damaged);
             }
             return Err(e.context(label));
@@ -170,15 +170,15 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             let text = summary::file_summary(&report, estimate.as_ref());
             out.write_all(escape_lines(&text).as_bytes())?;
         }
-        Format::Json | Format::Csv => eprint!("{}", escape_lines(&summary::audit(&report))),
+        Format::Json | Format::Csv => diag_text!("{}", escape_lines(&summary::audit(&report))),
     }
     out.flush()?;
     drop(out);
-    eprint!("{}", escape_lines(&diagnostics(&label, &report)));
+    diag_text!("{}", escape_lines(&diagnostics(&label, &report)));
     if let (Some(pending), Some(p)) = (outputs.plot.take(), &plot) {
         let shown = pending.path().display().to_string();
         output::write(pending, svg::render(p).as_bytes())?;
-        eprintln!("wrote {}", escape(&shown));
+        diag!("wrote {}", escape(&shown));
     }
     if let (Some(pending), Some(c)) = (outputs.write.take(), copy) {
         output::write_copy(&input, pending, c.0, options.read.max_memory)?;
@@ -218,7 +218,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
     let (threads, note) = args.threads(cores);
     if let Some(note) = note {
-        eprintln!("{note}");
+        diag!("{note}");
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -276,7 +276,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
     }
     let mut outcome = Outcome::Success;
     for d in &done {
-        eprint!("{}", escape_lines(&d.stderr));
+        diag_text!("{}", escape_lines(&d.stderr));
         match &d.result {
             Ok(r) => outcome = outcome.worst(r.outcome()),
             Err(e) => {
@@ -285,7 +285,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
                     None => Outcome::Failed,
                 });
                 if format != Format::Table {
-                    eprintln!("{}", escape_lines(&format!("error: {}: {e}", d.label)));
+                    diag!("{}", escape_lines(&format!("error: {}: {e}", d.label)));
                 }
             }
         }
