@@ -431,6 +431,58 @@ impl Drop for Pending {
     }
 }
 
+/// Stdout for a run that also writes files (`--write`, `--report`, `--plot`): when its
+/// reader goes away (`adp-cli replay … --write out.mcap | head`), the rest of stdout is
+/// dropped and the run goes on, so the files asked for are still written (a run with no
+/// file outputs stops at the broken pipe instead, see [`crate::entry`]).
+#[derive(Debug)]
+pub struct Stdout<W> {
+    inner: W,
+    outlive_reader: bool,
+    gone: bool,
+}
+
+impl<W: Write> Stdout<W> {
+    /// `inner`, whose broken pipe is dropped when `outlive_reader`.
+    pub fn new(inner: W, outlive_reader: bool) -> Self {
+        Stdout {
+            inner,
+            outlive_reader,
+            gone: false,
+        }
+    }
+
+    fn gone(&mut self, r: std::io::Result<()>) -> std::io::Result<()> {
+        match r {
+            Err(e) if self.outlive_reader && e.kind() == std::io::ErrorKind::BrokenPipe => {
+                self.gone = true;
+                Ok(())
+            }
+            r => r,
+        }
+    }
+}
+
+impl<W: Write> Write for Stdout<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.gone {
+            return Ok(buf.len());
+        }
+        match self.inner.write(buf) {
+            Ok(n) => Ok(n),
+            Err(e) => self.gone(Err(e)).map(|()| buf.len()),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.gone {
+            return Ok(());
+        }
+        let r = self.inner.flush();
+        self.gone(r)
+    }
+}
+
 /// Writes `bytes` to `pending` whole, or leaves its target as it was.
 ///
 /// # Errors

@@ -265,6 +265,69 @@ fn a_full_disk_is_said_once_per_cause() {
     }
 }
 
+#[test]
+fn a_reader_that_leaves_early_loses_no_file_output() {
+    // `adp-cli replay … --write out.mcap --json | head -1`: stdout's reader goes after one
+    // line; the files asked for are still written whole, and the exit code is the run's.
+    let dir = TempDir::new("out-head");
+    let e = episode(5, 3000, 8);
+    let log = dir.file("long.mcap", &json_log(&e, &JsonLog::default()));
+    let (out, report, plot) = (dir.path("o.mcap"), dir.path("r.jsonl"), dir.path("p.svg"));
+    let whole = json_lines(&run(["replay", s(&log), "--json"]).stdout).len();
+    assert!(whole > 2000);
+    for format in ["--json", "--csv", "--format=table"] {
+        let mut child = leaving_early(&[
+            "replay",
+            s(&log),
+            format,
+            "--write",
+            s(&out),
+            "--report",
+            s(&report),
+            "--plot",
+            s(&plot),
+        ]);
+        let mut stdout = child.stdout.take().unwrap();
+        let mut first = [0u8; 64];
+        stdout.read_exact(&mut first).unwrap();
+        drop(stdout); // the reader leaves: the rest of stdout meets a broken pipe
+        let status = wait(&mut child, "adp-cli");
+        assert_eq!(status.code(), Some(0), "{format}");
+        let r = run(["replay", s(&out), "--json"]);
+        assert_eq!(r.code, 0, "{format}: the copy replays: {}", r.stderr);
+        assert_eq!(
+            json_lines(&r.stdout).len(),
+            whole,
+            "{format}: every window copied"
+        );
+        let row = std::fs::read_to_string(&report).unwrap();
+        assert!(row.contains("\"outcome\":\"success\""), "{format}: {row}");
+        assert!(
+            std::fs::read_to_string(&plot)
+                .unwrap()
+                .ends_with("</svg>\n")
+        );
+        for p in [&out, &report, &plot] {
+            std::fs::remove_file(p).unwrap();
+        }
+    }
+    // Without file outputs, the run stops at the broken pipe, with exit 0, as before.
+    let mut child = leaving_early(&["replay", s(&log), "--json"]);
+    drop(child.stdout.take());
+    assert_eq!(wait(&mut child, "adp-cli").code(), Some(0));
+}
+
+/// Starts adp-cli with stdout piped to the caller, who may leave early.
+fn leaving_early(args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 /// Runs adp-cli with stderr onto `stderr` (stdout discarded); its exit code.
 fn code_with_stderr(args: &[&str], stderr: Stdio) -> i32 {
     let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))

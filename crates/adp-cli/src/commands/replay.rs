@@ -126,7 +126,9 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
         );
     }
     let mut outputs = Outputs::open(args)?;
-    let mut out = BufWriter::with_capacity(1 << 16, std::io::stdout().lock());
+    let files = outputs.write.is_some() || outputs.report.is_some() || outputs.plot.is_some();
+    let stdout = output::Stdout::new(std::io::stdout().lock(), files);
+    let mut out = BufWriter::with_capacity(1 << 16, stdout);
     let mut plot = outputs.plot.as_ref().map(|_| PlotData::new());
     let mut copy = outputs.write.as_ref().map(|_| LogDecisions::default());
     let bar = Bar::over_file(path);
