@@ -170,6 +170,10 @@ enum Sink {
     /// The file itself, written in place (not a regular file, or the process's stdout
     /// or stderr).
     InPlace,
+    /// A temporary file, copied into `dest` (written in place) on commit: an MCAP copy
+    /// for a pipe or a device, which the MCAP writer cannot seek in (see
+    /// [`Pending::seekable`]).
+    Spool { temp: PathBuf, dest: File },
 }
 
 /// A file being written (see the [module docs](self)): through a temporary file renamed
@@ -236,6 +240,25 @@ fn standard_stream(meta: &Metadata) -> Option<File> {
 #[cfg(not(unix))]
 fn standard_stream(_meta: &Metadata) -> Option<File> {
     None
+}
+
+/// Creates a new temporary file for the output named `name` in `folder`, registered
+/// (see [`remove_temporary_files`]) before anything is written to it.
+fn new_temporary(folder: &Path, name: &str) -> Result<(PathBuf, File)> {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let temp = folder.join(format!(
+        ".{}.{}-{n}.tmp",
+        temporary_stem(name),
+        std::process::id()
+    ));
+    let mut temps = temporary();
+    let file = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&temp)
+        .with_context(|| format!("cannot create {}", temp.display()))?;
+    temps.push(temp.clone());
+    Ok((temp, file))
 }
 
 /// Whether `meta`'s file has more than one name (hard links).
@@ -322,22 +345,7 @@ impl Pending {
             Some(p) if !p.as_os_str().is_empty() => p,
             _ => Path::new("."),
         };
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let temp = folder.join(format!(
-            ".{}.{}-{n}.tmp",
-            temporary_stem(&name.to_string_lossy()),
-            std::process::id()
-        ));
-        let file = {
-            let mut temps = temporary();
-            let file = OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&temp)
-                .with_context(|| format!("cannot create {}", temp.display()))?;
-            temps.push(temp.clone());
-            file
-        };
+        let (temp, file) = new_temporary(folder, &name.to_string_lossy())?;
         let pending = Pending {
             sink: Sink::Replace {
                 temp,
@@ -352,6 +360,34 @@ impl Pending {
                 .with_context(|| format!("cannot keep the mode of {}", target.display()))?;
         }
         Ok(pending)
+    }
+
+    /// The same output, written to a file the writer can seek in: an output written in
+    /// place (a named pipe, a device, stdout) is written to a temporary file first and
+    /// copied into it on commit, in order. The MCAP writer seeks back to finish each
+    /// chunk, which a pipe refuses and `/dev/null` answers with position 0.
+    ///
+    /// # Errors
+    /// When the temporary file cannot be created.
+    pub fn seekable(mut self) -> Result<Self> {
+        if !matches!(self.sink, Sink::InPlace) {
+            return Ok(self);
+        }
+        let Some(dest) = self.file.take() else {
+            bail!("cannot write {}", self.shown.display());
+        };
+        let dest = dest
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .with_context(|| format!("cannot write {}", self.shown.display()))?;
+        let name = self
+            .shown
+            .file_name()
+            .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
+        let (temp, file) = new_temporary(&std::env::temp_dir(), &name)?;
+        self.file = Some(BufWriter::new(file));
+        self.sink = Sink::Spool { temp, dest };
+        Ok(self)
     }
 
     /// The path as given.
@@ -416,6 +452,18 @@ impl Pending {
             drop(temps);
             self.sink = Sink::InPlace;
         }
+        if let Sink::Spool { temp, dest } = &mut self.sink {
+            let copied = File::open(&*temp).and_then(|mut from| {
+                std::io::copy(&mut from, dest)?;
+                dest.flush()
+            });
+            let mut temps = temporary();
+            let _ = std::fs::remove_file(&*temp);
+            temps.retain(|t| t != temp);
+            drop(temps);
+            copied.with_context(|| format!("cannot write {shown}"))?;
+            self.sink = Sink::InPlace;
+        }
         Ok(())
     }
 }
@@ -423,7 +471,7 @@ impl Pending {
 impl Drop for Pending {
     fn drop(&mut self) {
         drop(self.file.take());
-        if let Sink::Replace { temp, .. } = &self.sink {
+        if let Sink::Replace { temp, .. } | Sink::Spool { temp, .. } = &self.sink {
             let mut temps = temporary();
             let _ = std::fs::remove_file(temp);
             temps.retain(|t| t != temp);
@@ -522,11 +570,12 @@ pub fn write_reports(mut pending: Pending, reports: &[EpisodeReport]) -> Result<
 /// When the input cannot be read or the output written (the target is left as it was).
 pub fn write_copy(
     input: &File,
-    mut pending: Pending,
+    pending: Pending,
     decisions: Vec<DecisionEvent>,
     max_memory: usize,
 ) -> Result<()> {
     let shown = pending.path().display().to_string();
+    let mut pending = pending.seekable()?;
     let mut reader = input;
     reader
         .seek(SeekFrom::Start(0))

@@ -32,6 +32,17 @@ fn temporaries(dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// A character device of our own in `dir` (the machine's /dev/null, elsewhere), where
+/// `mknod` is permitted.
+fn own_null(dir: &TempDir) -> Option<PathBuf> {
+    let null = dir.path("null");
+    let made = Command::new("mknod")
+        .args([s(&null), "c", "1", "3"])
+        .status()
+        .is_ok_and(|s| s.success());
+    made.then_some(null)
+}
+
 fn mkfifo(path: &Path) {
     let ok = Command::new("mkfifo").arg(path).status().unwrap().success();
     assert!(ok, "mkfifo {}", path.display());
@@ -54,13 +65,7 @@ fn drain(path: &Path) -> std::thread::JoinHandle<Vec<u8>> {
 fn devices_and_named_pipes_are_written_in_place() {
     let dir = TempDir::new("out-devices");
     let log = log_file(&dir);
-    // A character device of our own (the machine's /dev/null, elsewhere).
-    let null = dir.path("null");
-    let made = Command::new("mknod")
-        .args([s(&null), "c", "1", "3"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if made {
+    if let Some(null) = own_null(&dir) {
         let r = run(["replay", s(&log), "--report", s(&null), "--plot", s(&null)]);
         assert_eq!(r.code, 0, "{}", r.stderr);
         let m = std::fs::metadata(&null).unwrap();
@@ -82,6 +87,48 @@ fn devices_and_named_pipes_are_written_in_place() {
     );
     assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
     assert!(temporaries(dir.0.as_path()).is_empty());
+}
+
+#[test]
+fn the_annotated_copy_goes_through_pipes_and_devices() {
+    // The MCAP writer seeks back to finish each chunk: a pipe refuses that ("Illegal
+    // seek" after 34 bytes) and /dev/null answers position 0 (a length that underflowed).
+    // The copy is written to a temporary file first and streamed into them in order.
+    let dir = TempDir::new("out-copy-pipes");
+    let log = log_file(&dir);
+    let expected = run(["replay", s(&log), "--json"]).stdout;
+    let fifo = dir.path("copy.mcap");
+    mkfifo(&fifo);
+    let reader = drain(&fifo);
+    let r = run(["replay", s(&log), "--write", s(&fifo)]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let copied = dir.file("copied.mcap", &reader.join().unwrap());
+    let again = run(["replay", s(&copied), "--json"]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(
+        again.stdout, expected,
+        "the copy through the pipe replays the same"
+    );
+    assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    let r = run(["replay", s(&log), "--write", "/dev/null"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    if let Some(null) = own_null(&dir) {
+        let r = run(["replay", s(&log), "--write", s(&null)]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        assert!(
+            std::fs::metadata(&null)
+                .unwrap()
+                .file_type()
+                .is_char_device()
+        );
+    }
+    assert!(temporaries(dir.0.as_path()).is_empty());
+    // The spooled copy (in the system's temporary folder) is gone too.
+    let spooled = temporaries(&std::env::temp_dir());
+    assert!(
+        !spooled.iter().any(|t| t.starts_with(".copy.mcap.")),
+        "{spooled:?}"
+    );
 }
 
 #[test]
