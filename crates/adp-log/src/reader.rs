@@ -505,7 +505,8 @@ impl Sink for EventSink {
                 if ch.report.first_error.is_none() {
                     ch.report.first_error = Some(e.message().to_string());
                 }
-                let topic = ch.report.topic.clone();
+                // Named short: up to MAX_CAUSES entries per topic keep a copy.
+                let topic = short(&ch.report.topic);
                 self.undecodable(topic, role, e.message(), t);
                 if role == Role::Actions {
                     // The chunk's window still exists: it is invalid input (SPEC §4), not a

@@ -609,7 +609,7 @@ fn chunk<S: Sink>(
             offset: at,
             reason: format!(
                 "chunk compression {:?} is not supported; chunk skipped",
-                String::from_utf8_lossy(other)
+                crate::reader::short(&String::from_utf8_lossy(other))
             ),
         }),
     }

@@ -285,3 +285,68 @@ fn notes_on_redefined_records_quote_names_short() {
         );
     }
 }
+
+#[test]
+fn undecodable_messages_name_a_long_topic_short() {
+    // The actions channel on a 1 MiB topic, and 40 chunks each undecodable for another
+    // reason: each cause kept (up to 32 per topic) names the topic short, so the causes
+    // cost a few kB, not 32 copies of the topic.
+    let topic = format!("/actions{}", "a".repeat(1 << 20));
+    let bytes = build_mcap(Some(mcap::Compression::Zstd), None, |w| {
+        let a = channel(w, &topic, "adp.ActionChunk", "jsonschema", "{}", "json");
+        for k in 0..40u64 {
+            let chunk = format!(
+                r#"{{"index":{k},"omega":{},"actions":[[0,0,0,0,0,0,1]]}}"#,
+                k + 2
+            );
+            message(w, a, k, chunk.as_bytes());
+        }
+    });
+    let opts = ReadOptions {
+        actions_topic: Some(topic.clone()),
+        ..budget(64)
+    };
+    let (_, report) = common::read(&bytes, &opts);
+    assert!(
+        report.undecodable.len() >= 32,
+        "{:?}",
+        report.undecodable.len()
+    );
+    let held: usize = report
+        .undecodable
+        .iter()
+        .map(|u| u.topic.len() + u.cause.len())
+        .sum();
+    assert!(held < 40 * 600, "{held} bytes");
+    assert!(
+        report
+            .undecodable
+            .iter()
+            .all(|u| u.topic.ends_with("(1048584 bytes)"))
+    );
+}
+
+#[test]
+fn damage_reasons_quote_a_chunks_compression_short() {
+    // 200 chunk records whose compression name is 50 000 bytes: each is damage, said
+    // with the name cut short.
+    let mut chunk = Vec::new();
+    for field in [0u64, 0, 0] {
+        chunk.extend_from_slice(&field.to_le_bytes()); // start, end, uncompressed size
+    }
+    chunk.extend_from_slice(&0u32.to_le_bytes()); // crc
+    let name = "\u{1}".repeat(50_000);
+    chunk.extend_from_slice(&(name.len() as u32).to_le_bytes());
+    chunk.extend_from_slice(name.as_bytes());
+    chunk.extend_from_slice(&0u64.to_le_bytes()); // no records
+    let records: Vec<(u8, Vec<u8>)> = (0..200).map(|_| (0x06, chunk.clone())).collect();
+    let (_, report) = common::read(&raw_log(&records), &budget(64));
+    assert_eq!(report.damaged.len(), 200);
+    for d in &report.damaged {
+        assert!(
+            d.reason.contains("is not supported") && d.reason.len() < 1000,
+            "{}",
+            d.reason.len()
+        );
+    }
+}
