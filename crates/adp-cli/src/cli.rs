@@ -73,7 +73,9 @@ pub struct TopicArgs {
     pub field: Vec<String>,
     /// The most memory, in MiB, the reader holds besides the record it reads: events
     /// waiting to be put in log-time order, schemas, channels, metadata (default 256); a log
-    /// that needs more is refused, naming the record that went over.
+    /// that needs more is refused, naming the record that went over. Above 256 it also
+    /// raises the largest record read (a chunk, an attachment; 256 MiB by default): a
+    /// longer one is taken for a damaged length.
     #[arg(long, value_name = "MIB", default_value_t = (adp_log::DEFAULT_MAX_MEMORY >> 20) as u64,
           value_parser = clap::value_parser!(u64).range(1..=1 << 20))]
     pub max_memory: u64,
@@ -90,6 +92,9 @@ impl TopicArgs {
             pose_topic: self.pose_topic.clone(),
             decision_topic: self.decision_topic.clone(),
             max_memory: usize::try_from(self.max_memory << 20).unwrap_or(usize::MAX),
+            max_record_bytes: usize::try_from(self.max_memory << 20)
+                .unwrap_or(usize::MAX)
+                .max(ReadOptions::default().max_record_bytes),
             ..ReadOptions::default()
         };
         for f in &self.field {
@@ -284,6 +289,30 @@ mod tests {
                 ..TopicArgs::default()
             };
             assert!(topics.read_options().is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn max_memory_is_the_budget_and_raises_the_record_limit_above_256_mib() {
+        let read = |mib: &str| {
+            let argv = ["adp-cli", "replay", "x.mcap", "--max-memory", mib];
+            match Cli::try_parse_from(argv).unwrap().command {
+                Command::Replay(r) => r.topics.read_options().unwrap(),
+                Command::Inspect(_) => unreachable!(),
+            }
+        };
+        for (mib, budget, record) in [
+            (1, 1, 256),
+            (256, 256, 256),
+            (300, 300, 300),
+            (4096, 4096, 4096),
+        ] {
+            let o = read(&mib.to_string());
+            assert_eq!(
+                (o.max_memory >> 20, o.max_record_bytes >> 20),
+                (budget, record),
+                "{mib}"
+            );
         }
     }
 

@@ -248,7 +248,8 @@ impl<R: Read> Walker<R> {
             } => EndReason::UnfinishedChunk,
             McapError::RecordTooLarge { opcode, len } => EndReason::Damaged(format!(
                 "a record (opcode 0x{opcode:02x}) declares {len} bytes, over the {}-byte limit \
-                 (a damaged length, or raise max_record_bytes)",
+                 (a damaged length; if the log holds records so large, raise the limit with \
+                 --max-memory MIB)",
                 self.opts.max_record_bytes
             )),
             other => EndReason::Damaged(format!("unreadable record: {other}")),

@@ -350,3 +350,45 @@ fn damage_reasons_quote_a_chunks_compression_short() {
         );
     }
 }
+
+#[test]
+fn a_record_over_the_record_limit_is_read_once_the_limit_is_raised() {
+    // A camera video as a 2 MiB attachment between two chunks of actions. Over a 1 MiB
+    // record limit it reads as a damaged length: the chunk before it is read, and the
+    // hint names the flag that raises the limit (`--max-memory`, above 256 MiB); under
+    // a 4 MiB limit both chunks are read.
+    let bytes = build_mcap(None, None, |w| {
+        let a = channel(
+            w,
+            "/adp/actions",
+            "adp.ActionChunk",
+            "jsonschema",
+            "{}",
+            "json",
+        );
+        message(w, a, 1, &big_chunk(1, 8));
+        w.flush().unwrap();
+        w.attach(&mcap::Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: "camera.mp4".into(),
+            media_type: "video/mp4".into(),
+            data: std::borrow::Cow::Owned(vec![7u8; 2 << 20]),
+        })
+        .unwrap();
+        message(w, a, 2, &big_chunk(2, 8));
+    });
+    let limit = |mib: usize| ReadOptions {
+        max_record_bytes: mib * MIB,
+        ..ReadOptions::default()
+    };
+    let (events, report) = common::read(&bytes, &limit(1));
+    assert_eq!(events.len(), 1);
+    let ending = format!("{:?}", report.ending);
+    assert!(
+        ending.contains("raise the limit with --max-memory"),
+        "{ending}"
+    );
+    let (events, _) = common::read(&bytes, &limit(4));
+    assert_eq!(events.len(), 2);
+}
