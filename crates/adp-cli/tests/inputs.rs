@@ -166,3 +166,27 @@ fn a_second_pass_rewinds_a_file_and_is_refused_on_a_pipe() {
         assert!(r.stderr.contains("save it to a file"), "{}", r.stderr);
     }
 }
+
+#[test]
+fn a_pipe_named_twice_is_refused_not_split_between_readers() {
+    let e = episode(9, 12, 8);
+    let bytes = json_log(&e, &JsonLog::default());
+    for args in [
+        &["replay", "/dev/stdin", "/dev/stdin", "-j", "2"][..],
+        &["replay", "/dev/stdin", "/proc/self/fd/0", "--json"][..],
+    ] {
+        let r = run_with_stdin(args, bytes.clone());
+        assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
+        assert!(
+            r.stderr.contains("are the same pipe or device"),
+            "{}",
+            r.stderr
+        );
+        assert!(!r.stderr.contains("damaged"), "{}", r.stderr);
+    }
+    // A regular file named twice is read twice, each through its own handle.
+    let dir = TempDir::new("inputs-twice");
+    let f = dir.file("e.mcap", &bytes);
+    let r = run(["replay", f.to_str().unwrap(), f.to_str().unwrap(), "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}

@@ -364,6 +364,34 @@ fn a_reader_that_leaves_early_loses_no_file_output() {
     assert_eq!(wait(&mut child, "adp-cli").code(), Some(0));
 }
 
+#[test]
+fn a_run_refused_for_its_options_replaces_an_earlier_report() {
+    // An earlier run's success must not stay in --report when this run replays nothing.
+    let dir = TempDir::new("out-options");
+    let log = log_file(&dir);
+    let report = dir.path("report.jsonl");
+    let missing = dir.path("missing.toml");
+    let bad: [&[&str]; 5] = [
+        &["--preset", "nope"],
+        &["--model", "nope"],
+        &["--config", s(&missing)],
+        &["--ratio", "2"],
+        &["--field", "nope=x"],
+    ];
+    for flags in bad {
+        let r = run(["replay", s(&log), "--report", s(&report)]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let mut args = vec!["replay", s(&log), "--report", s(&report)];
+        args.extend_from_slice(flags);
+        let r = run(&args);
+        assert_eq!(r.code, 2, "{flags:?}: {}", r.stderr);
+        let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
+        assert_eq!(rows.len(), 1, "{flags:?}");
+        assert_eq!(rows[0]["outcome"], "failed", "{flags:?}");
+        assert_eq!(rows[0]["path"], s(&log), "{flags:?}");
+    }
+}
+
 /// Starts adp-cli with stdout piped to the caller, who may leave early.
 fn leaving_early(args: &[&str]) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_adp-cli"))

@@ -55,7 +55,6 @@ pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
 
 /// Runs the command.
 pub fn run(args: &ReplayArgs) -> Result<Outcome> {
-    let options = options(args)?;
     let mut inputs: Vec<Named<'_>> = args
         .files
         .iter()
@@ -79,6 +78,24 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     .filter_map(|(flag, p)| p.as_deref().map(|path| Named { flag, path }))
     .collect();
     output::check(&inputs, &outputs)?;
+    read_once(&args.files)?;
+    let options = match options(args) {
+        Ok(options) => options,
+        Err(e) => {
+            // Nothing was replayed: each input's row says why, so that an earlier run's
+            // report does not stay in place as if this run had succeeded.
+            if let Some(report) = &args.report {
+                let why = format!("{e:#}");
+                let rows: Vec<EpisodeReport> = args
+                    .files
+                    .iter()
+                    .map(|p| EpisodeReport::of_error(&p.display().to_string(), &why, None))
+                    .collect();
+                output::write_reports(Pending::create(report)?, &rows)?;
+            }
+            return Err(e);
+        }
+    };
     if args.files.len() > 1 {
         if args.plot.is_some() || args.write.is_some() {
             bail!(
@@ -89,6 +106,37 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
         return many(args, &options);
     }
     one(args, &options, &args.files[0])
+}
+
+/// Refuses an input that is not a regular file (a pipe, `/dev/stdin`, a device) named
+/// more than once: its bytes can be read once, and two readers would split them.
+fn read_once(files: &[std::path::PathBuf]) -> Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let mut seen: Vec<((u64, u64), &Path)> = Vec::new();
+        for path in files {
+            let Ok(m) = std::fs::metadata(path) else {
+                continue; // the replay says why it cannot be read
+            };
+            if m.is_file() || m.is_dir() {
+                continue;
+            }
+            let id = (m.dev(), m.ino());
+            if let Some((_, first)) = seen.iter().find(|(i, _)| *i == id) {
+                bail!(
+                    "input {} and input {} are the same pipe or device, which can be read \
+                     once; name it once (or save it to a file)",
+                    first.display(),
+                    path.display()
+                );
+            }
+            seen.push((id, path));
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = files;
+    Ok(())
 }
 
 /// The outputs of a one-file run, opened before the replay: a folder that cannot hold
