@@ -559,8 +559,9 @@ pub fn totals(episodes: &[Episode]) -> Totals {
             t.failed += u64::from(e.outcome == "failed");
             t.mismatched += u64::from(e.audit.as_deref() == Some("mismatch"));
             t.damaged += u64::from(e.ending.as_deref() == Some("damaged"));
-            t.windows += e.windows;
-            t.pruned += e.pruned;
+            // Rows come from outside (a fleet's reports): sums saturate, never overflow.
+            t.windows = t.windows.saturating_add(e.windows);
+            t.pruned = t.pruned.saturating_add(e.pruned);
         }
     }
     let mut rows: Vec<TaskTotal> = by_task.into_values().collect();
@@ -646,5 +647,18 @@ mod tests {
         assert_eq!(kind("first_divergence"), ColumnKind::Int);
         // A type that is not a struct of numbers and text has no columns.
         assert!(fields::of::<Totals>().is_empty());
+    }
+
+    #[test]
+    fn totals_of_rows_at_the_limits_saturate() {
+        let mut row = EpisodeReport::failed("a.mcap", "why").episode;
+        row.outcome = "success".into();
+        row.windows = 1 << 63;
+        row.pruned = 1 << 63;
+        let t = totals(&[row.clone(), row]);
+        assert_eq!((t.all.windows, t.all.pruned), (u64::MAX, u64::MAX));
+        assert_eq!(t.all.episodes, 2);
+        assert_eq!(t.all.gamma, Some(1.0));
+        assert!(totals_table(&[]).starts_with("task"));
     }
 }
