@@ -500,6 +500,11 @@ impl RuleState {
         self.count
     }
 
+    /// `Σ δ` of the valid deltas seen, in f64, left to right.
+    pub(crate) fn sum(&self) -> f64 {
+        self.sum
+    }
+
     /// Adds a valid `delta` to the history and answers; `current` is the state of the
     /// window just closed (for [`Middle::Hold`]).
     pub fn answer(&mut self, delta: f64, current: State) -> Answer {

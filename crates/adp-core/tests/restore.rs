@@ -581,3 +581,51 @@ fn a_start_pose_that_is_not_rigid_is_invalid_input() {
         round_trip(&g);
     }
 }
+
+/// With every decision since window 1 kept, the rule's count and `Σ δ` must be those of
+/// their deltas, bit for bit, for every rule (the EMA and extrema rules never read the
+/// sum, so nothing else would notice a forged one); a state whose history was cut can
+/// only be checked against the deltas it keeps.
+#[test]
+fn the_rules_sum_is_that_of_the_decisions_kept_since_window_1() {
+    for (preset, rule) in [
+        ("official-avg", "ema"),
+        ("official", "extrema"),
+        ("paper", "extrema"),
+        ("paper", "mean"),
+        ("official", "random"),
+    ] {
+        let mut c = GateConfig::preset(preset).unwrap();
+        c.set("rule", json!(rule)).unwrap();
+        let mut g = Gate::new(c).unwrap().with_history(100);
+        for k in 0..8 {
+            g.step(&[0.01 * f64::from(k + 1), 0.0, 0.0, 0.1, 0.0, 0.0, 1.0].repeat(4))
+                .unwrap();
+        }
+        let good = serde_json::to_value(&g).unwrap();
+        let sum = good["rule"]["sum"].as_f64().unwrap();
+        assert!(sum > 0.0);
+        let what = |w: &str| format!("{preset}/{rule}: {w}");
+        for (name, value) in [
+            ("an infinite sum", json!("inf")),
+            ("a sum of 1e308", json!(1e308)),
+            (
+                "a sum one ulp off",
+                json!(f64::from_bits(sum.to_bits() + 1)),
+            ),
+        ] {
+            assert!(refused(&good, &what(name), |v| v["rule"]["sum"] = value.clone()));
+        }
+        // Cut to its newest decisions, a sum no rule but the mean reads can no longer be
+        // told apart.
+        if rule == "mean" {
+            continue;
+        }
+        let mut cut = good.clone();
+        let kept: Vec<Value> = cut["history"].as_array().unwrap()[4..].to_vec();
+        cut["history"] = Value::Array(kept);
+        cut["rule"]["sum"] = json!(sum * 2.0);
+        let g: Gate = serde_json::from_value(cut).unwrap();
+        g.validate().unwrap();
+    }
+}

@@ -156,11 +156,37 @@ impl Gate {
                 "the thresholds of the kept decision for window {window} do not follow from the deltas before it"
             ));
         }
+        if let Some(why) = self.check_sum() {
+            return Err(why);
+        }
         let valid = self.history.iter().rev().filter(|d| d.delta.is_some());
         if !self.rule.agrees_with(valid) {
             return Err("the kept decisions' deltas and thresholds are not the rule's".into());
         }
         Ok(())
+    }
+}
+
+impl Gate {
+    /// With every decision since window 1 closed kept (the first is for window 2), the
+    /// rule has seen exactly their deltas:
+    /// its count is theirs and its `Σ δ` their sum, left to right, bit for bit (whatever
+    /// the rule, so a sum that no rule reads cannot be forged either).
+    fn check_sum(&self) -> Option<String> {
+        if self.history.front().is_none_or(|d| d.closed_window() != 1) {
+            return None;
+        }
+        let deltas: Vec<f64> = self.history.iter().filter_map(|d| d.delta).collect();
+        let sum = deltas.iter().fold(0.0, |s, d| s + d);
+        let count = deltas.len() as u64;
+        (self.rule.count() != count || self.rule.sum().to_bits() != sum.to_bits()).then(|| {
+            format!(
+                "the rule has seen {} deltas summing to {}, but the decisions kept since \
+                 window 1 closed hold {count} summing to {sum}",
+                self.rule.count(),
+                self.rule.sum()
+            )
+        })
     }
 }
 
