@@ -10,6 +10,7 @@ use mcap::records::{self, MessageHeader};
 use crate::error::{Error, Result};
 use crate::event::DecisionEvent;
 use crate::format::{GATE_DECISION_JSONSCHEMA, GATE_DECISION_SCHEMA, REPLAY_DECISION_TOPIC};
+use crate::position::Positioned;
 use crate::reader::ReadOptions;
 use crate::reorder::{Reorder, Timed};
 use crate::walk::{self, Damage, Ending, Sink, Walker};
@@ -79,7 +80,7 @@ impl Timed for RawMessage {
 /// open.
 enum Output<W: Write + Seek> {
     Waiting(W, mcap::WriteOptions),
-    Open(Box<mcap::Writer<W>>),
+    Open(Box<mcap::Writer<Positioned<W>>>),
     /// Only while [`open`] swaps the two.
     Gone,
 }
@@ -89,7 +90,7 @@ enum Output<W: Write + Seek> {
 fn open<'o, W: Write + Seek>(
     out: &'o mut Output<W>,
     header: Option<(&str, &str)>,
-) -> Result<&'o mut mcap::Writer<W>> {
+) -> Result<&'o mut mcap::Writer<Positioned<W>>> {
     if let Output::Waiting(..) = out {
         let Output::Waiting(w, options) = std::mem::replace(out, Output::Gone) else {
             unreachable!("matched above")
@@ -98,7 +99,7 @@ fn open<'o, W: Write + Seek>(
             Some((profile, library)) => options.profile(profile).library(library),
             None => options,
         };
-        *out = Output::Open(Box::new(options.create(w)?));
+        *out = Output::Open(Box::new(options.create(Positioned::new(w)?)?));
     }
     match out {
         Output::Open(w) => Ok(w),
@@ -372,7 +373,7 @@ pub fn copy_with_decisions<R: Read, W: Write + Seek>(
     let Output::Open(out) = sink.out else {
         unreachable!("opened above")
     };
-    let mut output = (*out).into_inner();
+    let mut output = (*out).into_inner().into_inner();
     output.flush()?;
     let ending = walker.ending().cloned().unwrap_or(Ending::Complete);
     let (messages, decisions, channels, other_records) = sink.report_counts;

@@ -59,6 +59,7 @@ mod error;
 mod event;
 pub mod format;
 pub mod path;
+mod position;
 mod reader;
 mod reorder;
 mod report;

@@ -4,6 +4,8 @@
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
+
+use crate::position::Positioned;
 use std::path::Path;
 
 use mcap::records::{self, MessageHeader};
@@ -172,7 +174,7 @@ struct PoseOut<'a> {
 /// # Ok::<(), adp_log::Error>(())
 /// ```
 pub struct EpisodeWriter<W: Write + Seek> {
-    inner: Option<mcap::Writer<W>>,
+    inner: Option<mcap::Writer<Positioned<W>>>,
     channels: [u16; 3],
     sequence: [u32; 3],
     next_chunk: u64,
@@ -206,7 +208,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
 
     /// Writes to any seekable stream.
     pub fn with_options(out: W, options: WriterOptions) -> Result<Self> {
-        let mut w = options.mcap()?.create(out)?;
+        let mut w = options.mcap()?.create(Positioned::new(out)?)?;
         let no_meta = BTreeMap::new();
         let mut channel = |schema: &str, text: &str, topic: &str| -> Result<u16> {
             let id = w.add_schema(schema, "jsonschema", text.as_bytes())?;
@@ -240,7 +242,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         })
     }
 
-    fn writer(&mut self) -> Result<&mut mcap::Writer<W>> {
+    fn writer(&mut self) -> Result<&mut mcap::Writer<Positioned<W>>> {
         self.inner.as_mut().ok_or(Error::Closed("already finished"))
     }
 
@@ -403,7 +405,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
     pub fn finish(mut self) -> Result<W> {
         let mut w = self.inner.take().ok_or(Error::Closed("already finished"))?;
         w.finish()?;
-        let mut out = w.into_inner();
+        let mut out = w.into_inner().into_inner();
         out.flush()?;
         Ok(out)
     }

@@ -486,3 +486,27 @@ fn decisions_convert_to_the_log_record_and_back() {
             .contains("closed_window")
     );
 }
+
+#[test]
+fn a_log_and_a_copy_can_be_written_to_a_device() {
+    // /dev/null accepts every seek and answers position 0; the MCAP writer measures its
+    // chunks by positions, which the writer now counts itself (an overflow before).
+    let null = || {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/null")
+            .unwrap()
+    };
+    let mut w = EpisodeWriter::new(std::io::BufWriter::new(null())).unwrap();
+    w.write_metadata(&LogMetadata::new().with("omega", "8"))
+        .unwrap();
+    for i in 0..50u64 {
+        w.write_chunk(10 * i, &[[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]; 8])
+            .unwrap();
+        w.flush().unwrap();
+    }
+    w.finish().unwrap();
+    let log = common::episode(20, 8, WriterOptions::default(), true);
+    let decisions = Vec::new();
+    adp_log::copy_with_decisions(log.as_slice(), null(), decisions, &Default::default()).unwrap();
+}
