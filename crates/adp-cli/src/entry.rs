@@ -56,7 +56,14 @@ where
     let cli = match Cli::try_parse_from(args) {
         Ok(cli) => cli,
         Err(e) => {
-            let _ = e.print();
+            if e.use_stderr() {
+                // An argument error quotes the value given: escaped, as everything else
+                // adp-cli prints (a value may come from a log's topic or a file name).
+                let text = e.render().to_string();
+                diag_text!("{}", crate::render::text::escape_lines(&text));
+            } else {
+                let _ = e.print(); // --help, --version
+            }
             return match e.kind() {
                 ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => 0,
                 _ => 2,

@@ -123,3 +123,58 @@ fn names_and_metadata_are_escaped_for_people_and_exact_for_programs() {
         "{topics:?}"
     );
 }
+
+#[test]
+fn argument_errors_carry_no_control_characters() {
+    // clap quotes the value it refuses; adp-cli escapes it as everything else it prints.
+    for args in [
+        &[
+            "replay",
+            "x.mcap",
+            "--mode",
+            "x\u{1b}]0;OWNED\u{7}\u{1b}[2J\r",
+        ][..],
+        &["replay", "x.mcap", "--format", "\u{9b}2J\rtable"][..],
+        &["replay", "x.mcap", "--bogus\u{1b}[2J"][..],
+    ] {
+        let r = run(args);
+        assert_eq!(r.code, 2, "{args:?}");
+        assert!(r.stderr.starts_with("error:"), "{}", r.stderr);
+        let raw = |c: char| c.is_control() && c != '\n';
+        assert!(!r.stderr.chars().any(raw), "{:?}", r.stderr);
+    }
+}
+
+#[test]
+fn argument_errors_on_a_terminal_carry_no_escape_sequences() {
+    // On a terminal clap colours its errors and wrote the refused value raw (an OSC that
+    // retitles the terminal); run under `script`, which gives adp-cli a pseudo-terminal.
+    let Ok(script) = which("script") else {
+        eprintln!("skipped: no `script` to run adp-cli on a pseudo-terminal");
+        return;
+    };
+    let command = format!(
+        "{} replay x.mcap --mode 'x\u{1b}]0;OWNED\u{7}'",
+        env!("CARGO_BIN_EXE_adp-cli")
+    );
+    let out = std::process::Command::new(script)
+        .args(["-qec", &command, "/dev/null"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("invalid value"), "{text:?}");
+    assert!(
+        !text.contains('\u{1b}') && !text.contains('\u{7}'),
+        "{text:?}"
+    );
+}
+
+/// The path of `program` on `PATH`.
+fn which(program: &str) -> Result<std::path::PathBuf, ()> {
+    let path = std::env::var_os("PATH").ok_or(())?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(program))
+        .find(|p| p.is_file())
+        .ok_or(())
+}
