@@ -141,7 +141,8 @@ struct EventSink {
     profile: String,
     library: String,
     declared: BTreeMap<u16, u64>,
-    unknown_channel_messages: u64,
+    /// Messages on channel ids not declared (yet): count and first log time, by id.
+    early: BTreeMap<u16, (u64, u64)>,
     notes: Vec<String>,
     /// [`ReadOptions::max_memory`].
     budget: usize,
@@ -206,7 +207,7 @@ impl EventSink {
             profile: String::new(),
             library: String::new(),
             declared: BTreeMap::new(),
-            unknown_channel_messages: 0,
+            early: BTreeMap::new(),
             notes: Vec::new(),
             budget,
             held: 0,
@@ -441,6 +442,28 @@ impl Sink for EventSink {
             self.by_id.resize(id + 1, 0);
         }
         self.by_id[id] = index as u32 + 1;
+        // Messages logged before their channel record could not be read: on a channel
+        // replay uses they are skipped parts (as undecodable ones are), never silently
+        // missing from the windows.
+        let early = self.early.remove(&c.id);
+        let (early_messages, mut early_errors) = (early.map_or(0, |(n, _)| n), 0);
+        if let (Some((count, first)), Some((role, _))) = (early, &binding) {
+            let (role, topic) = (*role, short(&c.topic));
+            for _ in 0..count {
+                self.undecodable(
+                    topic.clone(),
+                    role,
+                    "logged before its channel record",
+                    first,
+                );
+            }
+            early_errors = count;
+        } else if let Some((count, _)) = early {
+            self.note(format!(
+                "{count} messages on {} came before its channel record and were skipped",
+                short(&c.topic)
+            ));
+        }
         self.channels.push(ChannelState {
             report: ChannelReport {
                 id: c.id,
@@ -448,12 +471,12 @@ impl Sink for EventSink {
                 message_encoding: c.message_encoding.clone(),
                 schema_name,
                 schema_encoding,
-                messages: 0,
+                messages: early_messages,
                 declared_messages: None,
                 usage,
                 decoded: 0,
-                errors: 0,
-                first_error: None,
+                errors: early_errors,
+                first_error: (early_errors > 0).then(|| "logged before its channel record".into()),
             },
             record: c,
             binding,
@@ -471,7 +494,9 @@ impl Sink for EventSink {
         });
         self.reorder.saw_time(t);
         let Some(i) = self.channel_index(h.channel_id) else {
-            self.unknown_channel_messages += 1;
+            let e = self.early.entry(h.channel_id).or_insert((0, t));
+            e.0 += 1;
+            e.1 = e.1.min(t);
             return;
         };
         let ch = &mut self.channels[i];
@@ -665,10 +690,10 @@ impl<R: Read> EventReader<R> {
     pub fn report(&self) -> ReadReport {
         let s = &self.sink;
         let mut notes = s.notes.clone();
-        if s.unknown_channel_messages > 0 {
+        let undeclared: u64 = s.early.values().map(|(n, _)| n).sum();
+        if undeclared > 0 {
             notes.push(format!(
-                "{} messages on channels the log never declared were skipped",
-                s.unknown_channel_messages
+                "{undeclared} messages on channels the log never declared were skipped"
             ));
         }
         if self.done {

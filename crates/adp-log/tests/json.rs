@@ -510,3 +510,82 @@ fn a_log_and_a_copy_can_be_written_to_a_device() {
     let decisions = Vec::new();
     adp_log::copy_with_decisions(log.as_slice(), null(), decisions, &Default::default()).unwrap();
 }
+
+/// `bytes` rewritten without chunks, then with the record of the channel on `topic` moved
+/// after the first `after` messages on it.
+fn channel_record_late(bytes: &[u8], topic: &str, after: usize) -> Vec<u8> {
+    let messages: Vec<mcap::Message<'_>> = mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    let mut w = mcap::WriteOptions::new()
+        .use_chunks(false)
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    for m in &messages {
+        w.write(m).unwrap();
+    }
+    w.finish().unwrap();
+    let flat = w.into_inner().into_inner();
+    let id = messages
+        .iter()
+        .find(|m| m.channel.topic == topic)
+        .unwrap()
+        .channel
+        .id;
+    // Top-level records: opcode, u64 length, body; the magic before and after.
+    let mut records: Vec<&[u8]> = Vec::new();
+    let mut at = 8;
+    while at + 9 <= flat.len() - 8 {
+        let len = u64::from_le_bytes(flat[at + 1..at + 9].try_into().unwrap()) as usize;
+        records.push(&flat[at..at + 9 + len]);
+        at += 9 + len;
+    }
+    let is_channel = |r: &[u8]| r[0] == 0x04 && r[9..11] == id.to_le_bytes();
+    let is_message = |r: &[u8]| r[0] == 0x05 && r[9..11] == id.to_le_bytes();
+    let channel = records.iter().position(|r| is_channel(r)).unwrap();
+    let record = records.remove(channel);
+    let mut seen = 0;
+    let place = records
+        .iter()
+        .position(|r| {
+            seen += usize::from(is_message(r));
+            seen > after
+        })
+        .unwrap();
+    records.insert(place, record);
+    let mut out = flat[..8].to_vec();
+    for r in records {
+        out.extend_from_slice(r);
+    }
+    out.extend_from_slice(&flat[flat.len() - 8..]);
+    out
+}
+
+#[test]
+fn messages_before_their_channel_record_are_skipped_parts_not_missing() {
+    let bytes = common::episode(6, 8, WriterOptions::default(), false);
+    let late = channel_record_late(&bytes, "/adp/ee_pose", 10);
+    let (events, report) = common::read(&late, &ReadOptions::default());
+    let (all, _) = common::read(&bytes, &ReadOptions::default());
+    assert_eq!(
+        all.len() - events.len(),
+        10,
+        "the ten early poses are not read"
+    );
+    let skipped: Vec<_> = report
+        .undecodable
+        .iter()
+        .filter(|u| u.cause == "logged before its channel record")
+        .collect();
+    assert_eq!(skipped.len(), 1, "{:?}", report.undecodable);
+    assert_eq!(
+        (skipped[0].topic.as_str(), skipped[0].count),
+        ("/adp/ee_pose", 10)
+    );
+    assert!(
+        report.notes.iter().all(|n| !n.contains("never declared")),
+        "{:?}",
+        report.notes
+    );
+}
