@@ -78,7 +78,7 @@ impl Replayed {
 }
 
 /// What kind of difference a mismatch is (`differs`, `missing_in_replay`,
-/// `missing_in_log`: `Display` and serde).
+/// `missing_in_log`, `logged_twice`: `Display` and serde).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, strum::Display, strum::IntoStaticStr,
 )]
@@ -91,6 +91,9 @@ pub enum Kind {
     MissingInReplay,
     /// The replay made a decision the log lacks (with later windows logged).
     MissingInLog,
+    /// The log holds two decisions for the window with different states (`logged` is
+    /// the later copy): whichever ran, the log cannot agree with one replay.
+    LoggedTwice,
 }
 
 /// One window where the log and the replay disagree.
@@ -118,6 +121,7 @@ impl Mismatch {
         match self.kind {
             Kind::MissingInReplay => "missing in the replay".into(),
             Kind::MissingInLog => "missing in the log".into(),
+            Kind::LoggedTwice => "logged twice with different states".into(),
             Kind::Differs => {
                 let mut parts = Vec::new();
                 if self.state {
@@ -138,6 +142,10 @@ impl Mismatch {
     pub fn cause(&self) -> String {
         let (Some(l), Some(r)) = (self.logged, self.replayed) else {
             return match self.kind {
+                Kind::LoggedTwice => "the log holds two decisions with different states for \
+                    this window: two runs written into one log, or a decision message \
+                    rewritten"
+                    .into(),
                 Kind::MissingInReplay => "the replay closed fewer windows than the run: poses \
                     or chunks missing from the log, another ω (--omega), or other topics \
                     (--actions-topic, --pose-topic)"
@@ -307,27 +315,42 @@ impl<T> Pending<T> {
 #[derive(Debug, Clone, Default)]
 struct Seen {
     bits: Vec<u64>,
-    sparse: std::collections::BTreeSet<u64>,
+    /// Whether the window's first logged decision was pruned, beside `bits`.
+    pruned: Vec<u64>,
+    sparse: std::collections::BTreeMap<u64, bool>,
 }
 
 impl Seen {
     /// Windows kept as bits: 2²⁴ (16.7 M windows, about 13 days of 8-step chunks at 15 Hz).
     const DENSE: u64 = 1 << 24;
 
-    /// Adds a window; false when it was already there.
-    fn insert(&mut self, window: u64) -> bool {
+    /// Adds a window whose decision is `pruned` or not; when it was there already, the
+    /// first decision's (`Some(pruned)`), which stays.
+    fn insert(&mut self, window: u64, pruned: bool) -> Option<bool> {
         if window >= Self::DENSE {
-            return self.sparse.insert(window);
+            return match self.sparse.entry(window) {
+                std::collections::btree_map::Entry::Occupied(e) => Some(*e.get()),
+                std::collections::btree_map::Entry::Vacant(e) => {
+                    e.insert(pruned);
+                    None
+                }
+            };
         }
         // Below DENSE, so the index fits any usize of 32 bits or more.
         let i = (window / 64) as usize;
         if i >= self.bits.len() {
             self.bits.resize(i + 1, 0);
+            self.pruned.resize(i + 1, 0);
         }
         let bit = 1u64 << (window % 64);
-        let fresh = self.bits[i] & bit == 0;
+        if self.bits[i] & bit != 0 {
+            return Some(self.pruned[i] & bit != 0);
+        }
         self.bits[i] |= bit;
-        fresh
+        if pruned {
+            self.pruned[i] |= bit;
+        }
+        None
     }
 }
 
@@ -375,8 +398,19 @@ impl Audit {
 
     /// A logged decision.
     pub fn logged(&mut self, l: Logged) {
-        if !self.mark_seen(l.window) {
+        if let Some(first) = self.seen_logged.insert(l.window, l.state.is_pruned()) {
             self.report.duplicates += 1;
+            if first != l.state.is_pruned() {
+                self.push(Mismatch {
+                    window: l.window,
+                    kind: Kind::LoggedTwice,
+                    state: true,
+                    reason: false,
+                    delta: false,
+                    logged: Some(l),
+                    replayed: None,
+                });
+            }
             return;
         }
         self.report.logged += 1;
@@ -432,11 +466,6 @@ impl Audit {
             logged: None,
             replayed: Some(r),
         });
-    }
-
-    /// Marks a window as logged; false when it already was.
-    fn mark_seen(&mut self, window: u64) -> bool {
-        self.seen_logged.insert(window)
     }
 
     fn compare(&mut self, l: Logged, r: Replayed) {
@@ -545,12 +574,15 @@ mod tests {
         // The bitmap reaches window 3 only; the three huge numbers are entries.
         assert_eq!(a.seen_logged.bits.len(), 1);
         assert_eq!(a.seen_logged.sparse.len(), 3);
-        // Repeats are still caught on both sides of the dense bound.
-        assert!(!a.mark_seen(3));
-        assert!(!a.mark_seen(1 << 40));
-        assert!(a.mark_seen(Seen::DENSE - 1));
-        assert!(a.mark_seen(Seen::DENSE));
-        assert!(!a.mark_seen(Seen::DENSE));
+        // Repeats are still caught on both sides of the dense bound, with the first
+        // decision's state.
+        let seen = &mut a.seen_logged;
+        assert_eq!(seen.insert(3, true), Some(false));
+        assert_eq!(seen.insert(1 << 40, true), Some(false));
+        assert_eq!(seen.insert(Seen::DENSE - 1, true), None);
+        assert_eq!(seen.insert(Seen::DENSE, true), None);
+        assert_eq!(seen.insert(Seen::DENSE, false), Some(true));
+        assert_eq!(seen.insert(Seen::DENSE - 1, false), Some(true));
     }
 
     #[test]
@@ -624,14 +656,32 @@ mod tests {
     }
 
     #[test]
-    fn duplicates_are_counted_not_compared() {
+    fn duplicates_are_counted_and_a_contradicting_one_is_a_mismatch() {
+        // The same decision twice: counted, the later copy ignored.
         let mut a = Audit::new(Tolerance::default());
         a.logged(logged(2, State::Full, Reason::Below, None));
-        a.logged(logged(2, State::Pruned, Reason::Above, None));
+        a.logged(logged(2, State::Full, Reason::Below, None));
         a.replayed(replayed(2, State::Full, Reason::Below, Some(0.0)));
         let r = a.finish(false);
         assert!(r.agrees());
         assert_eq!(r.duplicates, 1);
+        // Another state for the same window: whichever ran, the log cannot agree, in
+        // any arrival order and whichever copy the replay agrees with.
+        for (first, second) in [(State::Full, State::Pruned), (State::Pruned, State::Full)] {
+            let mut a = Audit::new(Tolerance::default());
+            a.replayed(replayed(2, State::Full, Reason::Below, Some(0.0)));
+            a.logged(logged(2, first, Reason::Below, None));
+            a.logged(logged(2, second, Reason::Above, None));
+            let r = a.finish(false);
+            assert!(!r.agrees());
+            assert_eq!(r.duplicates, 1);
+            let m = r
+                .mismatches
+                .iter()
+                .find(|m| m.kind == Kind::LoggedTwice)
+                .unwrap();
+            assert_eq!((m.window, m.logged.map(|l| l.state)), (2, Some(second)));
+        }
     }
 
     #[test]

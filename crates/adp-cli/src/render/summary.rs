@@ -116,6 +116,11 @@ pub fn mismatch_line(m: &Mismatch) -> String {
             m.window,
             replayed.unwrap_or_default()
         ),
+        Kind::LoggedTwice => format!(
+            "window {:>5}: logged twice with different states: later {}",
+            m.window,
+            logged.unwrap_or_default()
+        ),
     }
 }
 
@@ -150,7 +155,7 @@ pub fn audit_text(a: &AuditReport) -> String {
     }
     if a.duplicates > 0 {
         extras.push(format!(
-            "{} logged twice, later copies ignored",
+            "{} logged twice, later copies not compared",
             a.duplicates
         ));
     }
