@@ -498,3 +498,30 @@ fn a_log_over_the_memory_budget_is_refused_naming_the_record() {
         assert_eq!(run(["replay", f, "--max-memory", absurd]).code, 2);
     }
 }
+
+#[test]
+fn a_named_topic_the_log_lacks_is_named_in_the_error() {
+    let dir = TempDir::new("hostile-missing-topic");
+    let e = episode(4, 6, 8);
+    let log = dir.file("e.mcap", &json_log(&e, &JsonLog::default()));
+    for mode in ["commanded", "observed"] {
+        let r = run([
+            "replay",
+            log.to_str().unwrap(),
+            "--actions-topic",
+            "/nope",
+            "--mode",
+            mode,
+        ]);
+        assert!(
+            r.stderr
+                .contains("the actions topic /nope is not in the log"),
+            "{mode}: exit {}: {}",
+            r.code,
+            r.stderr
+        );
+    }
+    let r = run(["replay", log.to_str().unwrap(), "--pose-topic", "/nope"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("/nope"), "{}", r.stderr);
+}

@@ -282,7 +282,7 @@ impl<W: Write + Seek> Sink for CopySink<W> {
             "the metadata record {} at byte {at} ({cost} bytes parsed) goes over the copy's \
              memory budget of {} MiB; raise it with --max-memory MIB if the log is meant to \
              be so",
-            crate::reader::short(name),
+            crate::text::short(name),
             self.budget >> 20
         )));
         false

@@ -64,6 +64,7 @@ mod reader;
 mod reorder;
 mod report;
 pub mod ros2msg;
+mod text;
 mod walk;
 pub mod window;
 mod writer;

@@ -15,6 +15,7 @@ use crate::format::{FORMAT_VERSION, METADATA_NAME};
 use crate::path::FieldPath;
 use crate::reorder::{Reorder, Timed};
 use crate::report::{ChannelReport, ChannelUse, EventCounts, MAX_CAUSES, ReadReport, Undecodable};
+use crate::text::short;
 use crate::walk::{Damage, MessageHeader, Sink, WalkOptions, Walker};
 
 /// What to read and how.
@@ -172,14 +173,6 @@ fn without_position(message: &str) -> &str {
         &message[..at]
     } else {
         message
-    }
-}
-
-/// A name as a message shows it: at most 80 characters.
-pub(crate) fn short(name: &str) -> String {
-    match name.char_indices().nth(80) {
-        Some((at, _)) => format!("{}… ({} bytes)", &name[..at], name.len()),
-        None => name.to_string(),
     }
 }
 
@@ -690,6 +683,13 @@ impl<R: Read> EventReader<R> {
     pub fn report(&self) -> ReadReport {
         let s = &self.sink;
         let mut notes = s.notes.clone();
+        if self.walker.trailing() {
+            notes.push(
+                "bytes follow the log's closing magic and were not read (another log \
+                 appended to this file?)"
+                    .into(),
+            );
+        }
         let undeclared: u64 = s.early.values().map(|(n, _)| n).sum();
         if undeclared > 0 {
             notes.push(format!(

@@ -183,6 +183,8 @@ pub(crate) struct Walker<R> {
     data_end: bool,
     footer: bool,
     ending: Option<Ending>,
+    /// Bytes follow the closing magic (another log appended, say): not read.
+    trailing: bool,
 }
 
 const LFS_PREFIX: &[u8] = b"version https://git-lfs";
@@ -206,7 +208,13 @@ impl<R: Read> Walker<R> {
             data_end: false,
             footer: false,
             ending: None,
+            trailing: false,
         }
+    }
+
+    /// Whether bytes follow the log's closing magic (they are not read).
+    pub fn trailing(&self) -> bool {
+        self.trailing
     }
 
     /// Bytes read from the input so far.
@@ -264,6 +272,12 @@ impl<R: Read> Walker<R> {
         loop {
             let event = match self.outer.next_event() {
                 None => {
+                    if self.footer {
+                        // Read past the closing magic already, or one byte more there?
+                        let mut one = [0u8; 1];
+                        self.trailing = self.fed > self.offset + 8
+                            || matches!(self.input.read(&mut one), Ok(n) if n > 0);
+                    }
                     self.ending = Some(if self.footer {
                         Ending::Complete
                     } else {
@@ -610,7 +624,7 @@ fn chunk<S: Sink>(
             offset: at,
             reason: format!(
                 "chunk compression {:?} is not supported; chunk skipped",
-                crate::reader::short(&String::from_utf8_lossy(other))
+                crate::text::short(&String::from_utf8_lossy(other))
             ),
         }),
     }

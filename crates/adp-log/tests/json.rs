@@ -589,3 +589,24 @@ fn messages_before_their_channel_record_are_skipped_parts_not_missing() {
         report.notes
     );
 }
+
+#[test]
+fn bytes_after_the_closing_magic_are_noted_not_read() {
+    let one = common::episode(4, 8, WriterOptions::default(), false);
+    let (events, report) = common::read(&one, &ReadOptions::default());
+    assert!(!report.notes.iter().any(|n| n.contains("closing magic")));
+    for tail in [one.clone(), b"x".to_vec()] {
+        let mut two = one.clone();
+        two.extend_from_slice(&tail);
+        let (again, report) = common::read(&two, &ReadOptions::default());
+        assert_eq!(again, events, "the first log only");
+        assert!(
+            report
+                .notes
+                .iter()
+                .any(|n| n.contains("bytes follow the log's closing magic")),
+            "{:?}",
+            report.notes
+        );
+    }
+}

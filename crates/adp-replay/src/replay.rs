@@ -145,9 +145,10 @@ fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
     if let Some((t, later)) = reader.input_out_of_order() {
         return Err(ReplayError::OutOfOrder(format!(
             "the log cannot be replayed in log-time order: an input at log time {t} ns came \
-             after one at {later} ns had been replayed (its chunks overlap in time more \
-             than the reader holds: {} events or {} MiB); raise --max-memory, or rewrite \
-             the log in time order",
+             after one at {later} ns had been replayed: its log times go back (a clock \
+             reset while logging, or chunks that overlap in time more than the reader puts \
+             back in order: it holds {} events or {} MiB, --max-memory); rewrite the log \
+             in time order",
             options.read.reorder_window,
             options.read.max_memory >> 20
         )));
@@ -172,6 +173,18 @@ fn check_strict(reader: &Events<'_>, options: &ReplayOptions) -> Result<()> {
 /// Nothing could be replayed, for `why`: a damaged file when data was lost (where the
 /// data ended is said), bad input otherwise.
 fn nothing(read: &adp_log::ReadReport, why: String) -> ReplayError {
+    // A topic named on the command line that the log lacks is the likeliest reason.
+    let missing: Vec<&str> = read
+        .notes
+        .iter()
+        .filter(|n| n.contains(" topic ") && n.ends_with("is not in the log"))
+        .map(String::as_str)
+        .collect();
+    let why = if missing.is_empty() {
+        why
+    } else {
+        format!("{why}; {}", missing.join("; "))
+    };
     // Data was lost: parts skipped, or the file cut inside a record after an intact
     // one. A file that is empty, not MCAP, noise after the magic, or unfinished at a
     // record's end lost nothing it can be known to have held: bad input.
@@ -334,7 +347,8 @@ fn run(
             .or(first_pass_omega)
             .or_else(|| reader.metadata().and_then(|m| m.omega()));
         Some(omega.ok_or_else(|| {
-            ReplayError::NothingToReplay(
+            nothing(
+                &reader.report(),
                 "the log has poses but no action chunks: give the window length with --omega N"
                     .into(),
             )
