@@ -242,6 +242,30 @@ fn standard_stream(_meta: &Metadata) -> Option<File> {
     None
 }
 
+/// Whether `path` names the file this process's stdout writes to (`/dev/stdout`, or the
+/// file stdout is redirected to).
+pub fn is_stdout(path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsFd;
+        use std::os::unix::fs::MetadataExt;
+        let Ok(target) = std::fs::metadata(path) else {
+            return false;
+        };
+        let Ok(stdout) = std::io::stdout().as_fd().try_clone_to_owned() else {
+            return false;
+        };
+        File::from(stdout)
+            .metadata()
+            .is_ok_and(|m| m.dev() == target.dev() && m.ino() == target.ino())
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        false
+    }
+}
+
 /// Creates a new temporary file for the output named `name` in `folder`, registered
 /// (see [`remove_temporary_files`]) before anything is written to it.
 fn new_temporary(folder: &Path, name: &str) -> Result<(PathBuf, File)> {

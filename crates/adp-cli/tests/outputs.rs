@@ -122,6 +122,15 @@ fn the_annotated_copy_goes_through_pipes_and_devices() {
                 .is_char_device()
         );
     }
+    // Onto stdout, which carries the decisions too, the copy would be no MCAP file.
+    let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(["replay", s(&log), "--write", "/dev/stdout"])
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.path("stdout.txt")).unwrap())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), Some(2));
     assert!(temporaries(dir.0.as_path()).is_empty());
     // The spooled copy (in the system's temporary folder) is gone too.
     let spooled = temporaries(&std::env::temp_dir());

@@ -173,6 +173,13 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
              is a pipe, a terminal or a device, which can be read once; save it to a file first"
         );
     }
+    if let Some(w) = args.write.as_deref().filter(|w| output::is_stdout(w)) {
+        bail!(
+            "--write {}: stdout carries the decisions too, and a log copy mixed with them \
+             is no MCAP file; write the copy to a file or a named pipe",
+            w.display()
+        );
+    }
     let mut outputs = Outputs::open(args)?;
     let files = outputs.write.is_some() || outputs.report.is_some() || outputs.plot.is_some();
     let stdout = output::Stdout::new(std::io::stdout().lock(), files);
