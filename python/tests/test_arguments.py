@@ -19,8 +19,10 @@ EXAMPLE = (Path(__file__).resolve().parents[2] / "examples" / "pick_place.mcap")
 
 # Values of the wrong kind for each kind of argument; each must be refused.
 STRINGS: list[Any] = [b"x", bytearray(b"x"), 1, 1.5, object(), "\ud800", "x\udcff"]
-INTEGERS: list[Any] = [-1, -(2**70), 2**64, 10**30, 1.5, "1", b"1", object(), 1 + 2j]
-FLOATS: list[Any] = ["x", b"x", object(), 10**400, [1.0], 1 + 2j]
+# A bool is not a number (Python's True is an int): refused wherever a number is read.
+NOT_NUMBERS: list[Any] = [True, False, np.bool_(True)]
+INTEGERS: list[Any] = [-1, -(2**70), 2**64, 10**30, 1.5, "1", b"1", object(), 1 + 2j, *NOT_NUMBERS]
+FLOATS: list[Any] = ["x", b"x", object(), 10**400, [1.0], 1 + 2j, *NOT_NUMBERS]
 BOOLS: list[Any] = ["x", b"x", object(), [True]]
 KINDS = {"str": STRINGS, "int": INTEGERS, "float": FLOATS, "bool": BOOLS}
 
@@ -192,3 +194,51 @@ def test_sizes_at_the_limits_through_the_binding() -> None:
         assert sum(adp.view_quotas(k, views, rounding="paper")) <= k
     with pytest.raises(adp.InvalidValueError, match="length"):
         adp.keep_count(1.0, 2**64)
+
+
+def test_a_bool_is_not_a_number_anywhere() -> None:
+    # The cases, each once accepted as 1 (or 1.0).
+    for call, arg in [
+        (lambda: adp.Decision(True, "full", "above"), "window"),
+        (lambda: adp.keep_count(0.5, True), "length"),
+        (lambda: adp.Gate(history_limit=True), "history_limit"),
+        (lambda: adp.Gate().decide(True), "delta"),
+        (lambda: adp.replay(EXAMPLE, omega=True), "omega"),
+        (lambda: adp.replay(EXAMPLE, ratio=True), "ratio"),
+        (lambda: adp.Gate().observe([True, 0.0, 0.0]), "position"),
+        (lambda: adp.Gate().observe(np.zeros(3, bool)), "position"),
+        (lambda: adp.Gate().observe((0.0, 0.0, 0.0), [0.0, 0.0, 0.0, np.True_]), "orientation"),
+    ]:
+        with pytest.raises(adp.InputTypeError, match=rf"{arg}: .*bool"):
+            call()
+    # NumPy numbers stay numbers.
+    assert adp.keep_count(np.float32(0.5), np.int64(10)) == 5
+    adp.Gate().observe(np.zeros(3, np.float32))
+
+
+def test_a_source_whose_read_is_not_a_method_is_an_input_type_error() -> None:
+    class NotCallable:
+        read = 5
+
+    class Raises:
+        def read(self, n: int) -> bytes:
+            raise OSError(5, "the stream broke")
+
+    with pytest.raises(adp.InputTypeError, match=r"source: .*read is int"):
+        adp.replay(NotCallable())
+    # A read() that raises: its own exception, as it is.
+    with pytest.raises(OSError, match="the stream broke") as raised:
+        adp.replay(Raises())
+    assert type(raised.value) is OSError
+
+
+def test_window_numbers_start_at_1_and_messages_state_the_real_range() -> None:
+    with pytest.raises(
+        adp.InvalidValueError, match=r"window: must be in 1\.\.=18446744073709551615, got 0"
+    ):
+        adp.Decision(0, "full", "above")
+    assert adp.Decision(1, "full", "above").closed_window == 0
+    for omega in [0, -1, 2**64]:
+        with pytest.raises(adp.InvalidValueError, match=r"omega: must be in 1\.\.=") as e:
+            adp.replay(EXAMPLE, omega=omega)
+        assert "0..=" not in str(e.value)

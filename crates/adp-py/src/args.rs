@@ -6,14 +6,16 @@
 //! functions instead (`#[pyo3(from_py_with = …)]`), so that a wrong kind is an
 //! `adp.InputTypeError` and an out-of-range number an `adp.InvalidValueError`, both
 //! naming the argument, and the value is quoted at most [`adp_core::error::BRIEF_CHARS`]
-//! characters long.
+//! characters long. A `bool` is not a number here (Python's `True` is an `int`, and
+//! pyo3 reads it as 1): an integer or float argument given `True`, `False` or
+//! `numpy.bool_` is an `adp.InputTypeError`, as a bool argument given `1` is.
 
 use std::str::FromStr;
 
 use adp_core::error::brief;
 use pyo3::exceptions::PyOverflowError;
 use pyo3::prelude::*;
-use pyo3::types::{PyFloat, PyInt, PyString};
+use pyo3::types::{PyBool, PyFloat, PyInt, PyString};
 use strum::VariantArray;
 
 use crate::convert;
@@ -32,19 +34,36 @@ fn is_integer(obj: &Bound<'_, PyAny>) -> bool {
     obj.is_instance_of::<PyInt>() || obj.hasattr("__index__").unwrap_or(false)
 }
 
+/// Whether `obj` is a bool (`True`, `False`, `numpy.bool_`), which is no number here.
+pub fn is_bool(obj: &Bound<'_, PyAny>) -> bool {
+    if obj.is_instance_of::<PyBool>() {
+        return true;
+    }
+    let ty = obj.get_type();
+    let module = ty.module().map(|m| m.to_string()).unwrap_or_default();
+    let name = ty.name().map(|n| n.to_string()).unwrap_or_default();
+    module == "numpy" && (name == "bool" || name == "bool_")
+}
+
 /// A non-negative integer argument no larger than `max`.
 pub fn uint(obj: &Bound<'_, PyAny>, name: &str, max: u64) -> PyResult<u64> {
-    if obj.is_instance_of::<PyFloat>() || !is_integer(obj) {
+    uint_in(obj, name, 0, max)
+}
+
+/// An integer argument in `min..=max` (a bool is not one); the message of a value
+/// outside states that range.
+pub fn uint_in(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyResult<u64> {
+    if obj.is_instance_of::<PyFloat>() || is_bool(obj) || !is_integer(obj) {
         return Err(errors::input_type(
             name,
             format!("expected an integer, got {}", convert::type_name(obj)),
         ));
     }
     match obj.extract::<u64>() {
-        Ok(v) if v <= max => Ok(v),
-        Ok(_) => Err(out_of_range(obj, name, max)),
+        Ok(v) if (min..=max).contains(&v) => Ok(v),
+        Ok(_) => Err(out_of_range(obj, name, min, max)),
         Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => {
-            Err(out_of_range(obj, name, max))
+            Err(out_of_range(obj, name, min, max))
         }
         Err(_) => Err(errors::input_type(
             name,
@@ -53,14 +72,17 @@ pub fn uint(obj: &Bound<'_, PyAny>, name: &str, max: u64) -> PyResult<u64> {
     }
 }
 
-fn out_of_range(obj: &Bound<'_, PyAny>, name: &str, max: u64) -> PyErr {
-    errors::value(name, format!("must be in 0..={max}, got {}", shown(obj)))
+fn out_of_range(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyErr {
+    errors::value(
+        name,
+        format!("must be in {min}..={max}, got {}", shown(obj)),
+    )
 }
 
-/// A float argument (a Python `float` or `int`, a NumPy scalar); NaN and ±Inf pass (the
-/// callee decides what they mean).
+/// A float argument (a Python `float` or `int`, a NumPy scalar; not a bool); NaN and
+/// ±Inf pass (the callee decides what they mean).
 pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
-    if obj.is_instance_of::<PyString>() || obj.is_none() {
+    if obj.is_instance_of::<PyString>() || obj.is_none() || is_bool(obj) {
         return Err(errors::input_type(
             name,
             format!("expected a number, got {}", convert::type_name(obj)),
@@ -186,7 +208,10 @@ reader!(preset: String = "preset");
 reader!(history_limit: Option<usize> = "history_limit");
 reader!(limit: usize = "limit");
 reader!(delta: Option<f64> = "delta");
-reader!(window: u64 = "window");
+/// `window` of a decision: windows are numbered from 1.
+pub fn window(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    uint_in(obj, "window", 1, u64::MAX)
+}
 reader!(state: String = "state");
 reader!(reason: String = "reason");
 reader!(raw: Option<String> = "raw");
@@ -207,7 +232,14 @@ reader!(name: String = "name");
 reader!(length: usize = "length");
 reader!(k: usize = "k");
 reader!(mode: Option<String> = "mode");
-reader!(omega: Option<u64> = "omega");
+/// `omega`, the chunk length: `None`, or at least 1 (and no more than a `usize` holds).
+pub fn omega(obj: &Bound<'_, PyAny>) -> PyResult<Option<usize>> {
+    if obj.is_none() {
+        return Ok(None);
+    }
+    let v = uint_in(obj, "omega", 1, usize::MAX as u64)?;
+    Ok(Some(usize::try_from(v).unwrap_or(usize::MAX)))
+}
 reader!(actions_topic: Option<String> = "actions_topic");
 reader!(pose_topic: Option<String> = "pose_topic");
 reader!(decision_topic: Option<String> = "decision_topic");

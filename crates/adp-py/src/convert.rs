@@ -9,7 +9,10 @@
 //! device or in `bfloat16`) is converted once by `adp._convert.as_array`, which says in
 //! its error which argument could not be read.
 
-use numpy::{Element, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    Element, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn,
+    PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -127,13 +130,19 @@ pub fn shape_str(shape: &[usize]) -> String {
 }
 
 /// Reads a fixed number of floats (a position, a quaternion) from any sequence of
-/// numbers.
+/// numbers; bools (`[True, 0, 0]`, a NumPy bool array) are not numbers here.
 pub fn floats<const N: usize>(
     obj: &Bound<'_, PyAny>,
     name: &str,
     what: &str,
 ) -> PyResult<[f64; N]> {
     if let Ok(values) = obj.extract::<[f64; N]>() {
+        if holds_bools(obj) {
+            return Err(errors::input_type(
+                name,
+                format!("expected {N} numbers {what}, got bools"),
+            ));
+        }
         return Ok(values);
     }
     if obj.is_instance_of::<PyString>() {
@@ -160,6 +169,23 @@ pub fn floats<const N: usize>(
             format!("expected {N} numbers {what}, got {}", type_name(obj)),
         )),
     }
+}
+
+/// Whether a sequence that was read as numbers holds a bool: an item of a list or tuple,
+/// or the dtype of a NumPy array.
+fn holds_bools(obj: &Bound<'_, PyAny>) -> bool {
+    if let Ok(list) = obj.cast::<PyList>() {
+        return list.iter().any(|item| crate::args::is_bool(&item));
+    }
+    if let Ok(tuple) = obj.cast::<PyTuple>() {
+        return tuple.iter().any(|item| crate::args::is_bool(&item));
+    }
+    if let Ok(array) = obj.cast::<numpy::PyUntypedArray>() {
+        return array.dtype().kind() == b'b';
+    }
+    obj.try_iter()
+        .map(|items| items.flatten().any(|item| crate::args::is_bool(&item)))
+        .unwrap_or(false)
 }
 
 /// The name of `obj`'s type, for messages.

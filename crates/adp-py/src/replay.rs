@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
+use adp_cli::render::text::escape;
 use adp_core::config::{Note, Source as Mode};
 use adp_core::{Config, State};
 use adp_log::Event;
@@ -199,6 +200,18 @@ fn source_of(
         return Ok((LogSource::Bytes(bytes.as_bytes().into()), label));
     }
     if obj.hasattr("read")? {
+        let read = obj.getattr("read")?;
+        if !read.is_callable() {
+            return Err(errors::input_type(
+                "source",
+                format!(
+                    "expected a path (str or os.PathLike), bytes, or a binary file object, got \
+                     {} whose read is {}, not a method",
+                    type_name(obj),
+                    type_name(&read)
+                ),
+            ));
+        }
         let label = label.unwrap_or_else(|| {
             obj.getattr("name")
                 .ok()
@@ -433,7 +446,7 @@ pub fn replay(
     #[pyo3(from_py_with = args::preset)] preset: String,
     config: Option<&Bound<'_, PyAny>>,
     #[pyo3(from_py_with = args::mode)] mode: Option<String>,
-    #[pyo3(from_py_with = args::omega)] omega: Option<u64>,
+    #[pyo3(from_py_with = args::omega)] omega: Option<usize>,
     #[pyo3(from_py_with = args::actions_topic)] actions_topic: Option<String>,
     #[pyo3(from_py_with = args::pose_topic)] pose_topic: Option<String>,
     #[pyo3(from_py_with = args::decision_topic)] decision_topic: Option<String>,
@@ -450,9 +463,6 @@ pub fn replay(
         .as_deref()
         .map(|m| args::choice(m, "mode"))
         .transpose()?;
-    if omega == Some(0) {
-        return Err(errors::value("omega", "must be at least 1"));
-    }
     let choice = match config.filter(|c| !c.is_none()) {
         Some(c) => config_of(c)?,
         None => GateChoice::Preset(preset.to_string()),
@@ -468,9 +478,7 @@ pub fn replay(
     options
         .check()
         .map_err(|e| py_error(e, None, value_error))?;
-    options.omega = omega
-        .map(|w| usize::try_from(w).map_err(|_| errors::value("omega", "is too large")))
-        .transpose()?;
+    options.omega = omega;
     options.read.actions_topic = actions_topic;
     options.read.pose_topic = pose_topic;
     options.read.decision_topic = decision_topic;
@@ -646,11 +654,13 @@ impl PyReplay {
         self.records.len()
     }
 
+    /// The summary line; the path (from a log's name or `label`) with its control
+    /// characters escaped, as `adp-cli` shows names.
     fn __repr__(&self) -> String {
         let e = &self.report.episode;
         format!(
             "<adp.Replay {}: {} decisions, γ = {}, audit {}, {}>",
-            e.path,
+            escape(&e.path),
             self.records.len(),
             e.gamma.map_or("-".into(), |g| format!("{g:.3}")),
             e.audit.as_deref().unwrap_or("none"),
@@ -700,7 +710,17 @@ pub fn task_totals<'py>(
     let totals = adp_replay::episode::totals(&rows);
     let mut value = serde_json::to_value(totals)
         .map_err(|e| errors::value("totals", format!("does not serialise: {e}")))?;
-    value["table"] = adp_replay::episode::totals_table(&rows).into();
+    // The table is text people read: task names (from the logs' metadata or folder
+    // names) with their control characters escaped, as `adp-cli replay` prints them;
+    // `tasks` and `all` keep them exactly.
+    let shown: Vec<adp_replay::Episode> = rows
+        .iter()
+        .map(|e| adp_replay::Episode {
+            task: e.task.as_deref().map(|t| escape(t).into_owned()),
+            ..e.clone()
+        })
+        .collect();
+    value["table"] = adp_replay::episode::totals_table(&shown).into();
     convert::json_to_py(py, &value)
 }
 
