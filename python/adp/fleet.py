@@ -23,7 +23,9 @@ unreadable file is a row, never an exception.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import operator
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional, Union
 
 from adp._adp import episode_columns, failed_report, replay, task_totals
-from adp._errors import AdpError
+from adp._errors import AdpError, InputTypeError, InvalidValueError, LogError
 
 __all__ = ["EPISODE_COLUMNS", "FleetAudit", "audit", "audit_files", "replay_episode"]
 
@@ -150,13 +152,90 @@ class FleetAudit:
         return self.text
 
 
-PathsLike = Union[str, "os.PathLike[str]", Sequence[Union[str, "os.PathLike[str]"]]]
+PathsLike = Union[
+    str,
+    bytes,
+    "os.PathLike[str]",
+    "os.PathLike[bytes]",
+    Iterable[Union[str, bytes, "os.PathLike[str]", "os.PathLike[bytes]"]],
+]
+
+#: The most ``jobs`` an audit accepts, and the threads it starts per core at most (as
+#: ``adp-cli replay --jobs``).
+MAX_JOBS = 4096
+JOBS_PER_CORE = 4
+
+
+def _one_path(p: Any) -> str:
+    """A path as ``str``: a ``bytes`` path (or a ``PathLike`` giving bytes) decoded as
+    ``os.fsdecode`` does, as the names a walk finds are."""
+    if not isinstance(p, (str, bytes, os.PathLike)):
+        raise InputTypeError(
+            f"paths: expected a path (str, bytes or os.PathLike) or a list of them, "
+            f"got a {type(p).__name__} in the list"
+        )
+    return os.fsdecode(os.fspath(p))
 
 
 def _path_list(paths: PathsLike) -> list[str]:
-    if isinstance(paths, (str, os.PathLike)):
-        return [os.fspath(paths)]
-    return [os.fspath(p) for p in paths]
+    if isinstance(paths, (str, bytes, os.PathLike)):
+        return [_one_path(paths)]
+    if isinstance(paths, (bytearray, memoryview)) or not isinstance(paths, Iterable):
+        raise InputTypeError(
+            f"paths: expected a path (str, bytes or os.PathLike) or a list of them, "
+            f"got {type(paths).__name__}"
+        )
+    return [_one_path(p) for p in paths]
+
+
+def _extensions(file_extensions: Any, name: str = "file_extensions") -> tuple[str, ...]:
+    """``file_extensions`` as a tuple of names: a ``str`` is one extension (``"mcap"``),
+    never its characters."""
+    if isinstance(file_extensions, str):
+        return (file_extensions,)
+    if not isinstance(file_extensions, Iterable) or isinstance(file_extensions, (bytes, bytearray)):
+        raise InputTypeError(
+            f"{name}: expected an extension such as 'mcap' or a list of them, "
+            f"got {type(file_extensions).__name__}"
+        )
+    out = tuple(file_extensions)
+    for e in out:
+        if not isinstance(e, str):
+            raise InputTypeError(
+                f"{name}: expected extensions as str such as 'mcap', got a "
+                f"{type(e).__name__} in the list"
+            )
+    return out
+
+
+def _threads(jobs: Any, files: int) -> int:
+    """The worker threads of an audit: ``jobs`` (an int in 1..=:data:`MAX_JOBS`, not a
+    bool; ``None`` for one per core), at most one per file and :data:`JOBS_PER_CORE` per
+    core, as ``adp-cli replay --jobs`` counts them."""
+    cores = max(1, os.cpu_count() or 1)
+    if jobs is None:
+        asked = cores
+    else:
+        if isinstance(jobs, bool) or not hasattr(type(jobs), "__index__"):
+            raise InputTypeError(f"jobs: expected an integer, got {type(jobs).__name__}")
+        asked = operator.index(jobs)
+        if not 1 <= asked <= MAX_JOBS:
+            shown = str(asked) if abs(asked) < 10**20 else "a larger integer"
+            raise InvalidValueError(f"jobs: must be in 1..={MAX_JOBS}, got {shown}")
+    return max(1, min(asked, JOBS_PER_CORE * cores, files))
+
+
+def _check_options(options: ReplayOptions) -> None:
+    """Raises the error ``adp.replay`` would raise for ``options`` (a bad ``preset``,
+    ``omega=-1``, an unknown keyword), once, before any file is read. ``adp.replay``
+    checks its keywords before it reads its source, so replaying no bytes reaches the
+    read (``LogError``: nothing to replay) exactly when every keyword is valid. The
+    config's warnings are left to the episodes' replays."""
+    import warnings
+
+    with warnings.catch_warnings(), contextlib.suppress(LogError):
+        warnings.simplefilter("ignore")
+        replay(b"", **dict(options))
 
 
 def _expand_local(
@@ -166,58 +245,89 @@ def _expand_local(
     walk could not read: a folder it cannot list, an entry it cannot tell the kind of (a
     link loop), a matching name that is not a regular file (a named pipe, device, socket
     or dangling link: skipped, never opened), a link back to a folder above it (a loop:
-    not followed). Links to folders are followed, each folder walked once."""
+    not followed). Links to folders are followed, each folder walked once. A file
+    reached by several paths (named and inside a walked folder, a link or a hard link to
+    it) is replayed once, under the first path that reaches it (in the order of
+    ``paths``, each folder walked in name order, depth first).
+
+    The walk is iterative (an explicit stack, depth first, folders in name order): a
+    tree of any depth is walked without Python's recursion limit."""
     files: list[str] = []
     failed: list[dict[str, Any]] = []
     walked: set[tuple[int, int]] = set()
+    seen: set[tuple[int, int]] = set()
 
     def matches(name: str) -> bool:
         return any(name.endswith("." + e) for e in extensions)
 
-    def walk(folder: str, above: frozenset[tuple[int, int]]) -> None:
-        try:
-            st = os.stat(folder)
+    def add(path: str, st: Optional[os.stat_result]) -> None:
+        if st is not None:
             key = (st.st_dev, st.st_ino)
-            if key in above:
-                failed.append(
-                    _failed_row(folder, "a link back to a folder above it (a loop): not followed")
-                )
-                return
-            if key in walked:
-                return  # reached through another link: its files are listed once
-            walked.add(key)
-            with os.scandir(folder) as it:
-                entries = sorted(it, key=lambda e: e.name)
-        except OSError as e:
-            failed.append(_failed_row(folder, f"cannot list the folder: {_os_error(e)}"))
-            return
-        for entry in entries:
-            path = os.path.join(folder, entry.name)
+            if key in seen:
+                return  # the same file under another path: audited once
+            seen.add(key)
+        files.append(path)
+
+    def stat(path: str) -> Optional[os.stat_result]:
+        try:
+            return os.stat(path)
+        except (OSError, ValueError):
+            return None  # its replay says why it cannot be read
+
+    def walk(top: str) -> None:
+        # (folder, the folders above it): popped depth first, subfolders pushed in
+        # reverse name order so they are walked in name order.
+        stack: list[tuple[str, frozenset[tuple[int, int]]]] = [(top, frozenset())]
+        while stack:
+            folder, above = stack.pop()
             try:
-                is_dir = entry.is_dir()
-                is_file = not is_dir and entry.is_file()
-            except OSError as e:
-                failed.append(_failed_row(path, f"cannot tell what it is: {_os_error(e)}"))
-                continue
-            if is_dir:
-                walk(path, above | {key})
-            elif matches(entry.name):
-                if is_file:
-                    files.append(path)
-                else:
+                st = os.stat(folder)
+                key = (st.st_dev, st.st_ino)
+                if key in above:
                     failed.append(
                         _failed_row(
-                            path,
-                            "not a regular file (a named pipe, device, socket or dangling "
-                            "link): skipped",
+                            folder, "a link back to a folder above it (a loop): not followed"
                         )
                     )
+                    continue
+                if key in walked:
+                    continue  # reached through another link: its files are listed once
+                walked.add(key)
+                with os.scandir(folder) as it:
+                    entries = sorted(it, key=lambda e: e.name)
+            except OSError as e:
+                failed.append(_failed_row(folder, f"cannot list the folder: {_os_error(e)}"))
+                continue
+            inner = above | {key}
+            subfolders: list[str] = []
+            for entry in entries:
+                path = os.path.join(folder, entry.name)
+                try:
+                    is_dir = entry.is_dir()
+                    is_file = not is_dir and entry.is_file()
+                except OSError as e:
+                    failed.append(_failed_row(path, f"cannot tell what it is: {_os_error(e)}"))
+                    continue
+                if is_dir:
+                    subfolders.append(path)
+                elif matches(entry.name):
+                    if is_file:
+                        add(path, stat(path))
+                    else:
+                        failed.append(
+                            _failed_row(
+                                path,
+                                "not a regular file (a named pipe, device, socket or "
+                                "dangling link): skipped",
+                            )
+                        )
+            stack.extend((p, inner) for p in reversed(subfolders))
 
     for p in paths:
         if os.path.isdir(p):
-            walk(p, frozenset())
+            walk(p)
         else:
-            files.append(p)
+            add(p, stat(p))
     return sorted(files), failed
 
 
@@ -229,21 +339,37 @@ def audit_files(
     paths: PathsLike,
     *,
     jobs: Optional[int] = None,
-    file_extensions: Sequence[str] = ("mcap",),
+    file_extensions: Union[str, Iterable[str]] = ("mcap",),
     **options: Any,
 ) -> FleetAudit:
-    """Audits local files on this machine: ``paths`` are files or folders (searched for
-    ``*.mcap``), replayed ``jobs`` at a time (default: one per core) with ``adp.replay``'s
-    keywords ``options`` (``preset``, ``config``, ``mode``, ``actions_topic``, ...).
+    """Audits local files on this machine: ``paths`` are files or folders (``str``,
+    ``bytes`` or ``os.PathLike``, or a list of them; searched for ``*.mcap``, or the
+    ``file_extensions`` given: a ``str`` is one extension), replayed ``jobs`` at a time
+    (an int in 1..=4096; default one per core; at most one thread per file and 4 per
+    core are started) with ``adp.replay``'s keywords ``options`` (``preset``,
+    ``config``, ``mode``, ``actions_topic``, ...).
+
+    The options are checked once, before any file: a bad one raises the error
+    ``adp.replay`` raises (``adp.ConfigError`` for ``preset="nope"``,
+    ``adp.InvalidValueError`` for ``omega=-1``), not a failed row per file. Wrong kinds
+    of ``paths``, ``jobs`` or ``file_extensions`` are ``adp.InputTypeError``, a
+    ``jobs`` out of range ``adp.InvalidValueError``, each naming the argument.
 
     The walk loses nothing silently: a folder it cannot list, an entry whose kind it
     cannot tell, and a matching name that is not a regular file (a named pipe is never
     opened) each give a row with outcome ``failed`` and the reason in ``error``. Links to
     folders are followed, each folder once (a link back to a folder above it is a failed
-    row, not a loop); names that are not UTF-8 are carried as ``os.fsdecode`` gives them."""
-    files, failed = _expand_local(_path_list(paths), file_extensions)
-    workers = jobs or os.cpu_count() or 1
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+    row, not a loop); a tree of any depth is walked; names that are not UTF-8 are
+    carried as ``os.fsdecode`` gives them. Each file is audited once, by device and
+    inode: a file reached by several paths (named and inside a folder, a symbolic or
+    hard link to it) is one row, under the first path that reaches it, so no episode
+    is counted twice in the totals."""
+    path_list = _path_list(paths)
+    extensions = _extensions(file_extensions)
+    _threads(jobs, 1)  # jobs checked before the walk
+    _check_options(options)
+    files, failed = _expand_local(path_list, extensions)
+    with ThreadPoolExecutor(max_workers=_threads(jobs, len(files))) as pool:
         rows = list(pool.map(lambda p: replay_episode(p, p, options), files))
     return FleetAudit.of(rows + failed, options)
 
@@ -269,7 +395,7 @@ class _ReplayBatch:
 def audit(
     paths: PathsLike,
     *,
-    file_extensions: Optional[Sequence[str]] = ("mcap",),
+    file_extensions: Optional[Union[str, Iterable[str]]] = ("mcap",),
     filesystem: Any = None,
     concurrency: Optional[int] = None,
     ray_remote_args: Optional[Mapping[str, Any]] = None,
@@ -286,10 +412,11 @@ def audit(
     row per episode. A ``config`` given as a path must be readable on every worker: pass
     a dict to ship it with the job."""
     ray = _needs("ray", "ray")
+    _check_options(options)
     data = ray.data.read_binary_files(
         _path_list(paths),
         include_paths=True,
-        file_extensions=list(file_extensions) if file_extensions else None,
+        file_extensions=list(_extensions(file_extensions)) if file_extensions else None,
         filesystem=filesystem,
         ray_remote_args=dict(ray_remote_args or {}),
     )
