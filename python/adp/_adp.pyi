@@ -44,8 +44,9 @@ _I64 = npt.NDArray[np.int64]
 
 @final
 class Decision:
-    """One gate decision: the state of window ``window``, decided when window
-    ``closed_window = window - 1`` closed (SPEC §4)."""
+    """One gate decision: the state of window ``window`` (numbered from 1: ``0`` is an
+    ``InvalidValueError``), decided when window ``closed_window = window - 1`` closed
+    (SPEC §4)."""
 
     def __new__(
         cls,

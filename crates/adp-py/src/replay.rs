@@ -684,8 +684,9 @@ pub fn failed_report<'py>(
 
 /// Totals per task of episode rows (the `report` dicts of `adp.replay`, or their row
 /// fields): `{"tasks": [...], "all": {...}, "table": text}`, as the totals table
-/// `adp-cli replay` prints over several files. `γ = Σ pruned / Σ windows`; FLOPs saved at that γ on the model and
-/// ρ of the first episode with an estimate.
+/// `adp-cli replay` prints over several files (task names with their control
+/// characters escaped in `table` only). `γ = Σ pruned / Σ windows`; FLOPs saved at that
+/// γ on the model and ρ of the first episode with an estimate.
 #[pyfunction]
 pub fn task_totals<'py>(
     py: Python<'py>,
