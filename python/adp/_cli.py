@@ -2,9 +2,11 @@
 
 ``adp-cli replay episode.mcap`` after ``pip install adp-py`` runs the same code as the
 cargo-built binary (``adp_cli::run``): the same output on stdout and stderr, the same
-exit codes, the same progress bar on a terminal. Ctrl-C stops it as it stops the binary:
-SIGINT gets its default action back before the Rust code runs (the command owns its
-process), so the process ends at once with the signal's status.
+exit codes, the same progress bar on a terminal. Signals end it as they end the binary
+(the command owns its process): SIGINT gets its default action back and the binary's
+signal thread is installed before the Rust code runs, so on SIGINT, SIGTERM or SIGHUP
+the outputs' temporary files are removed and the process ends at once with the
+signal's status.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 import threading
 from typing import NoReturn, Optional
 
-from adp._adp import cli_main
+from adp._adp import cli_main, cli_signals
 
 __all__ = ["main"]
 
@@ -30,6 +32,7 @@ def main(argv: Optional[list[str]] = None) -> NoReturn:
     sys.stderr.flush()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_DFL)
+        cli_signals()
     code = cli_main(args)
     sys.exit(code)
 

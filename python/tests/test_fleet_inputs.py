@@ -31,22 +31,35 @@ def test_a_tree_deeper_than_the_recursion_limit_is_walked(tmp_path: Path) -> Non
     # PATH_MAX: two bytes a level).
     depth = sys.getrecursionlimit() + 200
     assert 2 * depth < 4000
-    (tmp_path / "fleet").mkdir()
-    level = str(tmp_path / "fleet")
+    fleet = tmp_path / "fleet"
+    levels = [str(fleet)]
     for _ in range(depth):  # one level at a time (pathlib's mkdir(parents=True) recurses)
-        level = os.path.join(level, "a")
-        os.mkdir(level)
-    deep = Path(level)
-    shutil.copy(EXAMPLE, deep / "bottom.mcap")
-    shutil.copy(EXAMPLE, tmp_path / "fleet" / "top.mcap")
-    (deep / "up").symlink_to(tmp_path / "fleet")  # a loop, found at the bottom
-    audit = adp.fleet.audit_files(tmp_path / "fleet", jobs=2)
-    got = {n: r for n, r in zip(names(audit, tmp_path / "fleet"), audit.episodes)}
-    assert got["top.mcap"]["outcome"] == "success"
-    bottom = str(Path(*["a"] * depth) / "bottom.mcap")
-    assert got[bottom]["outcome"] == "success"
-    assert "loop" in str(got[str(Path(*["a"] * depth) / "up")]["error"])
-    assert len(got) == 3
+        levels.append(os.path.join(levels[-1], "a"))
+    try:
+        for level in levels:
+            os.mkdir(level)
+        deep = Path(levels[-1])
+        shutil.copy(EXAMPLE, deep / "bottom.mcap")
+        shutil.copy(EXAMPLE, fleet / "top.mcap")
+        (deep / "up").symlink_to(fleet)  # a loop, found at the bottom
+        audit = adp.fleet.audit_files(fleet, jobs=2)
+        got = dict(zip(names(audit, fleet), audit.episodes))
+        assert got["top.mcap"]["outcome"] == "success"
+        below = os.path.relpath(deep, fleet)
+        assert got[os.path.join(below, "bottom.mcap")]["outcome"] == "success"
+        assert "loop" in str(got[os.path.join(below, "up")]["error"])
+        assert len(got) == 3
+    finally:
+        # Removed here, bottom up: pytest's own clean-up (shutil.rmtree) recurses per
+        # level and would fail on this tree in a later session.
+        for level in reversed(levels):
+            if os.path.isdir(level):
+                for name in os.listdir(level):
+                    if not os.path.isdir(os.path.join(level, name)) or os.path.islink(
+                        os.path.join(level, name)
+                    ):
+                        os.unlink(os.path.join(level, name))
+                os.rmdir(level)
 
 
 def test_folders_are_walked_depth_first_in_name_order(tmp_path: Path) -> None:

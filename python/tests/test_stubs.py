@@ -206,6 +206,9 @@ def test_every_function_returns_what_the_stub_says(repo: Path, tmp_path: Path) -
         "flops_model": lambda: adp.flops_model(),
         "replay": lambda: adp.replay(path),
         "cli_main": lambda: code,
+        # Process-wide signal handlers: called in the child processes of
+        # test_cli_signals.py, not in this one.
+        "cli_signals": lambda: None,
         "episode_columns": lambda: adp._adp.episode_columns(),
         "failed_report": lambda: adp._adp.failed_report("x.mcap", "not a log"),
         "task_totals": lambda: adp._adp.task_totals([adp.replay(path).report]),

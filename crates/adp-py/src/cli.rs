@@ -2,8 +2,10 @@
 //! cargo-built binary (`adp_cli::run`).
 //!
 //! The console command `adp-cli` (`adp._cli:main`) flushes Python's streams, gives SIGINT
-//! back its default action (so that Ctrl-C stops the process as it stops the binary) and
-//! exits with the code this returns.
+//! back its default action, installs the binary's signal thread ([`cli_signals`]: on
+//! SIGINT, SIGTERM or SIGHUP the outputs' temporary files are removed, then the process
+//! ends as the signal would end it, as the binary does) and exits with the code
+//! [`cli_main`] returns.
 
 use pyo3::prelude::*;
 
@@ -13,4 +15,13 @@ use pyo3::prelude::*;
 #[pyfunction]
 pub fn cli_main(py: Python<'_>, argv: Vec<std::ffi::OsString>) -> u8 {
     py.detach(|| adp_cli::run(argv))
+}
+
+/// Installs the `adp-cli` binary's signal thread in this process
+/// (`adp_cli::signals::install`): on SIGINT, SIGTERM or SIGHUP every temporary output
+/// file is removed, then the process ends as the signal would have ended it. For the
+/// console command, which owns its process: the handlers stay until the process ends.
+#[pyfunction]
+pub fn cli_signals() {
+    adp_cli::signals::install();
 }

@@ -11,7 +11,7 @@
 //! - [`flops`]: `flops`, `flops_model` (SPEC §7);
 //! - [`logger`]: `EpisodeLogger` (MCAP logs through `adp-log`);
 //! - [`replay`]: `replay`, `Replay` (a log through a gate and its audit, as `adp-cli replay`);
-//! - [`cli`]: `cli_main`, the `adp-cli` command line of the wheel;
+//! - [`cli`]: `cli_main` and `cli_signals`, the `adp-cli` command line of the wheel;
 //! - [`convert`]: arrays in (in place when possible), JSON-like values in and out;
 //! - [`args`]: scalar arguments read with adp's exceptions.
 //!
@@ -34,7 +34,7 @@ use pyo3::prelude::*;
 #[pymodule(gil_used = false)]
 pub mod _adp {
     #[pymodule_export]
-    use crate::cli::cli_main;
+    use crate::cli::{cli_main, cli_signals};
     #[pymodule_export]
     use crate::flops::{flops, flops_model};
     #[pymodule_export]
