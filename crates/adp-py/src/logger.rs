@@ -2,7 +2,7 @@
 //! in the project's MCAP format through `adp_log::EpisodeWriter`.
 
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -18,7 +18,7 @@ use crate::errors::{self, log};
 use crate::gate::{PyDecision, PyGate};
 
 struct Open {
-    writer: EpisodeWriter<BufWriter<File>>,
+    writer: EpisodeWriter<BufWriter<Sink>>,
     /// The last log time written, so that automatic times strictly increase.
     last_ns: Option<u64>,
     /// Whether ω has been recorded in the metadata.
@@ -157,12 +157,59 @@ fn log_error(path: &Path, message: String, errno: Option<i32>, window: Option<u6
     err
 }
 
+/// The file a logger writes: a regular file, or a character device (`/dev/null`) whose
+/// position the logger counts itself. The MCAP writer measures its records by the
+/// stream's position and seeks back to a chunk's header; a device's position stays 0
+/// (every seek "succeeds" there), so the lengths would underflow. On a device the
+/// position is the bytes written (a seek moves only that count): the bytes go to the
+/// device as a stream, which for `/dev/null` discards them and for `/dev/full` fails
+/// with `ENOSPC`.
+pub struct Sink {
+    file: File,
+    /// For a device: the position and the end, counted.
+    counted: Option<(u64, u64)>,
+}
+
+impl Write for Sink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(buf)?;
+        if let Some((pos, end)) = &mut self.counted {
+            *pos = pos.saturating_add(n as u64);
+            *end = (*end).max(*pos);
+        }
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl Seek for Sink {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        let Some((pos, end)) = &mut self.counted else {
+            return self.file.seek(to);
+        };
+        let moved = match to {
+            SeekFrom::Start(n) => Some(n),
+            SeekFrom::End(d) => end.checked_add_signed(d),
+            SeekFrom::Current(d) => pos.checked_add_signed(d),
+        };
+        *pos = moved.ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "a seek before the start of the device's stream",
+            )
+        })?;
+        Ok(*pos)
+    }
+}
+
 /// Opens `path` for writing, exclusively: refused when it exists (unless `overwrite`),
 /// opened without blocking (a named pipe with no reader fails at once instead of
 /// waiting for one), refused when it is not a regular file or a character device, and
 /// locked before it is truncated, so a second logger on an open log refuses without
 /// damaging it.
-fn open_exclusive(path: &Path, overwrite: bool) -> PyResult<File> {
+fn open_exclusive(path: &Path, overwrite: bool) -> PyResult<Sink> {
     let failed = |e: &std::io::Error, what: &str| {
         log_error(path, format!("{what}: {e}"), e.raw_os_error(), None)
     };
@@ -185,7 +232,11 @@ fn open_exclusive(path: &Path, overwrite: bool) -> PyResult<File> {
         ),
         Some(code) if code == rustix::io::Errno::NXIO.raw_os_error() => failed(
             &e,
-            "cannot open the log: a named pipe with no reader (EpisodeLogger writes regular files)",
+            if is_socket(path) {
+                "cannot open the log: a socket (EpisodeLogger writes regular files)"
+            } else {
+                "cannot open the log: a named pipe with no reader (EpisodeLogger writes regular files)"
+            },
         ),
         _ => failed(&e, "cannot open the log"),
     })?;
@@ -219,7 +270,25 @@ fn open_exclusive(path: &Path, overwrite: bool) -> PyResult<File> {
         file.set_len(0)
             .map_err(|e| failed(&e, "cannot truncate the log"))?;
     }
-    Ok(file)
+    Ok(Sink {
+        file,
+        counted: (!kind.is_file()).then_some((0, 0)),
+    })
+}
+
+/// Whether `path` (links followed) is a Unix socket, which `open` refuses with `ENXIO`
+/// as it refuses a named pipe with no reader.
+fn is_socket(path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        std::fs::metadata(path).is_ok_and(|m| m.file_type().is_socket())
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        false
+    }
 }
 
 #[cfg(unix)]
