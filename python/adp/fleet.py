@@ -89,6 +89,20 @@ def _failed_row(path: str, error: str) -> dict[str, Any]:
     return row
 
 
+def _row(i: int, row: Any) -> dict[str, Any]:
+    """Row ``i`` of :meth:`FleetAudit.of`, its columns in order."""
+    if not isinstance(row, Mapping):
+        raise InputTypeError(f"rows: row {i} is a {type(row).__name__}, not a mapping")
+    missing = [k for k in EPISODE_COLUMNS if k not in row]
+    if missing:
+        raise InvalidValueError(
+            f"rows: row {i} lacks {', '.join(map(repr, missing[:5]))}"
+            f"{' and more' if len(missing) > 5 else ''} (the columns are "
+            "adp.fleet.EPISODE_COLUMNS)"
+        )
+    return {k: row[k] for k in EPISODE_COLUMNS}
+
+
 @dataclass(frozen=True)
 class FleetAudit:
     """A fleet's audit: one row per episode (sorted by path), totals per task (sorted by
@@ -104,10 +118,10 @@ class FleetAudit:
     def of(
         cls, rows: Iterable[Mapping[str, Any]], options: Optional[ReplayOptions] = None
     ) -> FleetAudit:
-        """The audit of episode rows (in any order)."""
-        episodes = sorted(
-            ({k: r[k] for k in EPISODE_COLUMNS} for r in rows), key=lambda r: r["path"]
-        )
+        """The audit of episode rows (in any order): mappings holding every column of
+        :data:`EPISODE_COLUMNS` (``adp.InputTypeError`` / ``adp.InvalidValueError``
+        naming ``rows`` otherwise)."""
+        episodes = sorted((_row(i, r) for i, r in enumerate(rows)), key=lambda r: str(r["path"]))
         totals = task_totals([{**r, "path": _printable(str(r["path"]))} for r in episodes])
         return cls(
             episodes,

@@ -242,3 +242,17 @@ def test_window_numbers_start_at_1_and_messages_state_the_real_range() -> None:
         with pytest.raises(adp.InvalidValueError, match=r"omega: must be in 1\.\.=") as e:
             adp.replay(EXAMPLE, omega=omega)
         assert "0..=" not in str(e.value)
+
+
+def test_size_errors_name_the_functions_own_arguments() -> None:
+    # The core's select path calls them scores and ratio; these functions have none.
+    with pytest.raises(adp.InvalidValueError, match=r"^length: no vision tokens"):
+        adp.keep_count(1.0, 0)
+    with pytest.raises(adp.InvalidValueError, match=r"^length:"):
+        adp.keep_count(0.5, 0, "paper")
+    for k, views in [(0, [4, 4]), (1, [4, 4]), (3, [1] * 5)]:
+        with pytest.raises(adp.InvalidValueError, match=r"^k: keeps") as e:
+            adp.view_quotas(k, views)
+        assert "ratio" not in str(e.value)
+    with pytest.raises(adp.InvalidValueError, match=r"^ratio:"):
+        adp.keep_count(1.5, 4)  # keep_count's own ratio keeps its name

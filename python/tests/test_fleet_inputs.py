@@ -245,3 +245,21 @@ def test_task_totals_and_reprs_escape_what_a_log_names() -> None:
     shown = repr(adp.replay(EXAMPLE, label=HOSTILE))
     assert all(c not in shown for c in "\x1b\x07\r\n\u202e"), shown
     assert adp.replay(EXAMPLE, label=HOSTILE).report["path"] == HOSTILE
+
+
+def test_rows_that_cannot_be_totalled_are_adp_errors() -> None:
+    row = adp.replay(EXAMPLE).report
+    for rows, kind, match in [
+        ([{**row, "windows": 2**63, "pruned": 0}] * 2, adp.InvalidValueError, "sum past"),
+        ([{**row, "windows": 2**64}], adp.InvalidValueError, "row 0"),
+        ([{**row, "windows": 3, "pruned": 4}], adp.InvalidValueError, "more than its windows"),
+    ]:
+        with pytest.raises(kind, match=match) as e:
+            adp._adp.task_totals(rows)
+        assert str(e.value).startswith("episodes: "), e.value
+    for bad, kind in [([{}], adp.InvalidValueError), ([5], adp.InputTypeError)]:
+        with pytest.raises(kind, match="rows: row 0"):
+            adp.fleet.FleetAudit.of(bad)
+    # Sums up to 2**64 - 1 are fine.
+    big = adp._adp.task_totals([{**row, "windows": 2**63, "pruned": 0}, row])
+    assert big["all"]["windows"] == 2**63 + row["windows"]

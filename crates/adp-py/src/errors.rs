@@ -70,6 +70,37 @@ pub fn core<T>(result: adp_core::Result<T>) -> pyo3::PyResult<T> {
     result.map_err(|e| Bridge::Core(e).into())
 }
 
+/// Like [`core`], for a function whose core error names an argument the Python function
+/// calls otherwise (`keep_count`'s `length` is the core's `scores`, `view_quotas`' `k` its
+/// `ratio`): each `(core name, Python name)` of `names` is renamed in the message.
+pub fn core_named<T>(
+    result: adp_core::Result<T>,
+    names: &[(&'static str, &'static str)],
+) -> pyo3::PyResult<T> {
+    let rename = |name: &'static str| {
+        names
+            .iter()
+            .find(|(from, _)| *from == name)
+            .map_or(name, |(_, to)| *to)
+    };
+    core(result.map_err(|e| match e {
+        adp_core::Error::Value { name, message } => adp_core::Error::Value {
+            name: rename(name),
+            message,
+        },
+        adp_core::Error::Shape {
+            name,
+            expected,
+            got,
+        } => adp_core::Error::Shape {
+            name: rename(name),
+            expected,
+            got,
+        },
+        other => other,
+    }))
+}
+
 /// Converts an `adp_log` result into a `PyResult` through [`Bridge`].
 pub fn log<T>(result: adp_log::Result<T>) -> pyo3::PyResult<T> {
     result.map_err(|e| Bridge::Log(e).into())

@@ -702,10 +702,44 @@ pub fn task_totals<'py>(
             ),
         )
     })?;
+    let (mut windows, mut pruned) = (0_u64, 0_u64);
     for (i, item) in items.enumerate() {
-        let value = convert::py_to_json(&item?, "episodes")?;
+        // A row is no config: what py_to_json refuses (an integer past 64 bits) is a bad
+        // row here.
+        let value = convert::py_to_json(&item?, "episodes").map_err(|e| {
+            if e.is_instance_of::<ConfigError>(py) {
+                let text = e.value(py).to_string();
+                let text = text.strip_prefix("config: ").unwrap_or(&text);
+                errors::value("episodes", format!("row {i}: {text}"))
+            } else {
+                e
+            }
+        })?;
         let row: adp_replay::Episode = serde_json::from_value(value)
             .map_err(|e| errors::value("episodes", format!("row {i}: {e}")))?;
+        if row.pruned > row.windows {
+            return Err(errors::value(
+                "episodes",
+                format!(
+                    "row {i}: pruned {} is more than its windows {}",
+                    row.pruned, row.windows
+                ),
+            ));
+        }
+        // The totals add windows and pruned over every row: sums past 2⁶⁴ − 1 refused
+        // here, not an overflow there.
+        (windows, pruned) = match (
+            windows.checked_add(row.windows),
+            pruned.checked_add(row.pruned),
+        ) {
+            (Some(w), Some(p)) => (w, p),
+            _ => {
+                return Err(errors::value(
+                    "episodes",
+                    format!("row {i}: the windows of the rows sum past 2^64 - 1"),
+                ));
+            }
+        };
         rows.push(row);
     }
     let totals = adp_replay::episode::totals(&rows);

@@ -190,11 +190,10 @@ pub fn keep_count(
     #[pyo3(from_py_with = args::length)] length: usize,
     #[pyo3(from_py_with = args::rounding)] rounding: String,
 ) -> PyResult<usize> {
-    core(core_select::keep_count(
-        ratio,
-        length,
-        args::choice(&rounding, "rounding")?,
-    ))
+    errors::core_named(
+        core_select::keep_count(ratio, length, args::choice(&rounding, "rounding")?),
+        &[("scores", "length")],
+    )
 }
 
 /// The per-view quotas `k_c` for a total `k` over views of sizes `views` with weights
@@ -213,10 +212,13 @@ pub fn view_quotas(
     #[pyo3(from_py_with = args::rounding)] rounding: String,
 ) -> PyResult<Vec<usize>> {
     let split = self::split(split)?;
-    core(core_select::view_quotas(
-        k,
-        &views,
-        split.as_deref(),
-        args::choice(&rounding, "rounding")?,
-    ))
+    errors::core_named(
+        core_select::view_quotas(
+            k,
+            &views,
+            split.as_deref(),
+            args::choice(&rounding, "rounding")?,
+        ),
+        &[("ratio", "k"), ("scores", "views")],
+    )
 }
