@@ -188,7 +188,11 @@ def _one_path(p: Any) -> str:
             f"paths: expected a path (str, bytes or os.PathLike) or a list of them, "
             f"got a {type(p).__name__} in the list"
         )
-    return os.fsdecode(os.fspath(p))
+    try:
+        path = os.fspath(p)
+    except TypeError as e:  # a __fspath__ that returns neither str nor bytes
+        raise InputTypeError(f"paths: {e}") from e
+    return os.fsdecode(path)
 
 
 def _path_list(paths: PathsLike) -> list[str]:
@@ -230,9 +234,14 @@ def _threads(jobs: Any, files: int) -> int:
     if jobs is None:
         asked = cores
     else:
-        if isinstance(jobs, bool) or not hasattr(type(jobs), "__index__"):
-            raise InputTypeError(f"jobs: expected an integer, got {type(jobs).__name__}")
-        asked = operator.index(jobs)
+        wrong = InputTypeError(f"jobs: expected an integer, got {type(jobs).__name__}")
+        numpy_bool = type(jobs).__module__ == "numpy" and type(jobs).__name__ in ("bool", "bool_")
+        if isinstance(jobs, bool) or numpy_bool or not hasattr(type(jobs), "__index__"):
+            raise wrong
+        try:
+            asked = operator.index(jobs)
+        except TypeError:
+            raise wrong from None
         if not 1 <= asked <= MAX_JOBS:
             shown = str(asked) if abs(asked) < 10**20 else "a larger integer"
             raise InvalidValueError(f"jobs: must be in 1..={MAX_JOBS}, got {shown}")

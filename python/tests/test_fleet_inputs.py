@@ -22,6 +22,16 @@ import adp.fleet
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "pick_place.mcap"
 
 
+class BadPath(os.PathLike[str]):
+    """A PathLike whose __fspath__ gives neither str nor bytes."""
+
+    def __fspath__(self) -> Any:
+        return 5
+
+    def __repr__(self) -> str:
+        return "BadPath()"
+
+
 def names(audit: adp.fleet.FleetAudit, root: Path) -> list[str]:
     return [os.path.relpath(str(r["path"]), root) for r in audit.episodes]
 
@@ -96,7 +106,9 @@ def test_bytes_paths_are_paths(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "paths", [None, [None], 5, [1], [b"x", 2.5], bytearray(b"x"), [object()]], ids=repr
+    "paths",
+    [None, [None], 5, [1], [b"x", 2.5], bytearray(b"x"), [object()], [BadPath()]],
+    ids=repr,
 )
 def test_paths_of_the_wrong_kind_are_input_type_errors(paths: Any) -> None:
     with pytest.raises(adp.InputTypeError, match="paths"):
@@ -111,13 +123,14 @@ def test_paths_of_the_wrong_kind_are_input_type_errors(paths: Any) -> None:
         (True, adp.InputTypeError),
         (False, adp.InputTypeError),
         (b"2", adp.InputTypeError),
+        (np.True_, adp.InputTypeError),
         (0, adp.InvalidValueError),
         (-1, adp.InvalidValueError),
         (4097, adp.InvalidValueError),
         (10**30, adp.InvalidValueError),
         (10**5000, adp.InvalidValueError),
     ],
-    ids=lambda v: "10**5000" if v == 10**5000 else repr(v),
+    ids=lambda v: "10**5000" if type(v) is int and v > 10**100 else repr(v),
 )
 def test_jobs_out_of_kind_or_range_are_refused(tmp_path: Path, jobs: Any, kind: type) -> None:
     shutil.copy(EXAMPLE, tmp_path / "a.mcap")
