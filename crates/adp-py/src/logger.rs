@@ -21,6 +21,8 @@ struct Open {
     writer: EpisodeWriter<BufWriter<Sink>>,
     /// The last log time written, so that automatic times strictly increase.
     last_ns: Option<u64>,
+    /// The latest log time of a chunk or pose written: the next one may not be earlier.
+    motion_ns: Option<u64>,
     /// Whether ω has been recorded in the metadata.
     omega_written: bool,
     /// The last chunk number (window) written, 0 before the first.
@@ -48,7 +50,10 @@ struct Open {
 ///
 /// Every write takes an optional `time_ns` (log time, nanoseconds, one clock for the
 /// whole episode); without it the logger uses the wall clock, nudged so that log times
-/// strictly increase in the order of the calls.
+/// strictly increase in the order of the calls. A chunk or pose stamped earlier than a
+/// chunk or pose already written (a clock that jumped back) is refused, with nothing
+/// written (`InvalidValueError` naming `time_ns`): the replay cuts windows by log time,
+/// so such a log would not replay as it was written. Decisions may carry any time.
 ///
 /// A logger holds an exclusive lock on its file (`flock`, on Unix) while it is open: a
 /// second logger (in this process or another) on the same file raises `LogError`
@@ -95,6 +100,32 @@ impl PyEpisodeLogger {
     /// exception to raise (see [`written`]).
     fn written(&self, what: &str, window: u64, e: adp_log::Error) -> PyErr {
         written(&self.path, what, Some(window).filter(|&w| w > 0), e)
+    }
+
+    /// Like [`Self::with_open`] for a chunk or a pose: the replay reads them in log-time
+    /// order and cuts windows by those times, so one stamped earlier than a chunk or pose
+    /// already written (a clock reset) would change the windows it replays, or be refused
+    /// there: it is refused here, with nothing written.
+    fn with_motion<T>(
+        &self,
+        py: Python<'_>,
+        time_ns: Option<u64>,
+        f: impl FnOnce(&mut Open, u64) -> PyResult<T>,
+    ) -> PyResult<T> {
+        self.with_open(py, time_ns, |open, t| {
+            if let Some(last) = open.motion_ns.filter(|&last| t < last) {
+                return Err(errors::value(
+                    "time_ns",
+                    format!(
+                        "{t} is earlier than the chunk or pose written at {last} ns: chunks and \
+                         poses are replayed in log-time order, so their times may not go back"
+                    ),
+                ));
+            }
+            let out = f(open, t)?;
+            open.motion_ns = Some(open.motion_ns.map_or(t, |last| last.max(t)));
+            Ok(out)
+        })
     }
 
     /// Runs `f` on the open writer with the log time to use.
@@ -420,6 +451,7 @@ impl PyEpisodeLogger {
             inner: Mutex::new(Some(Open {
                 writer,
                 last_ns: None,
+                motion_ns: None,
                 omega_written: false,
                 window: 0,
             })),
@@ -468,7 +500,7 @@ impl PyEpisodeLogger {
                 ));
             }
         };
-        self.with_open(actions.py(), time_ns, |open, t| {
+        self.with_motion(actions.py(), time_ns, |open, t| {
             let window = index.unwrap_or(open.window.saturating_add(1));
             let what = format!("chunk {window}");
             let fail = |e| self.written(&what, window, e);
@@ -505,7 +537,7 @@ impl PyEpisodeLogger {
         let q = orientation
             .map(|q| convert::floats::<4>(q, "orientation", "[x, y, z, w] (quaternion)"))
             .transpose()?;
-        self.with_open(position.py(), time_ns, |open, t| {
+        self.with_motion(position.py(), time_ns, |open, t| {
             let window = open.window;
             let fail = |e| self.written("a pose", window, e);
             match step {
