@@ -55,3 +55,22 @@ def test_a_signal_leaves_no_temporary_file(tmp_path: Path, sig: signal.Signals) 
     assert temporaries(tmp_path) == []
     assert not out.exists(), "no half copy"
     assert kept.read_bytes() == b"earlier\n"
+
+
+def test_a_panic_ends_the_command_as_it_ends_the_binary(tmp_path: Path, adp_cli: Path) -> None:
+    # Whatever the Rust code does when stderr is full (it should not panic), the wheel's
+    # command exits as the cargo binary does, not with a Python traceback and 1.
+    missing = str(tmp_path / "nosuch.mcap")
+    codes = []
+    for command in [
+        [str(adp_cli), "replay", missing],
+        [
+            sys.executable,
+            "-c",
+            f"import adp._cli; adp._cli.main({['adp-cli', 'replay', missing]!r})",
+        ],
+    ]:
+        with open("/dev/full", "w") as full:
+            codes.append(subprocess.run(command, stderr=full, check=False).returncode)
+    assert codes[1] == codes[0], codes
+    assert codes[0] in (2, 101), codes  # 2 once stderr errors are not panics

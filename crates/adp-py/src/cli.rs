@@ -11,11 +11,17 @@ use pyo3::prelude::*;
 
 /// Runs `adp-cli` with `argv` (the program's name first) in this process, with the GIL
 /// released, and returns its exit code (0 agreement, 1 audit mismatch, 2 bad input or
-/// usage, 3 damaged file). Output goes straight to the process's stdout and stderr.
+/// usage, 3 damaged file). Output goes straight to the process's stdout and stderr. A
+/// panic ends the command as it ends the binary: its message on stderr (the panic hook)
+/// and exit code 101, not a Python traceback and 1.
 #[pyfunction]
 pub fn cli_main(py: Python<'_>, argv: Vec<std::ffi::OsString>) -> u8 {
-    py.detach(|| adp_cli::run(argv))
+    py.detach(|| std::panic::catch_unwind(|| adp_cli::run(argv)).unwrap_or(PANICKED))
 }
+
+/// The exit code of a Rust program that panicked (the binary's, when a panic unwinds out
+/// of `main`).
+const PANICKED: u8 = 101;
 
 /// Installs the `adp-cli` binary's signal thread in this process
 /// (`adp_cli::signals::install`): on SIGINT, SIGTERM or SIGHUP every temporary output
