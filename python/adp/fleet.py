@@ -256,6 +256,8 @@ def _check_options(options: ReplayOptions) -> None:
     config's warnings are left to the episodes' replays."""
     import warnings
 
+    if "label" in options:
+        raise InputTypeError("label: each episode is labelled by its path; not an option here")
     with warnings.catch_warnings(), contextlib.suppress(LogError):
         warnings.simplefilter("ignore")
         replay(b"", **dict(options))

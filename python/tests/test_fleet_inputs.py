@@ -204,6 +204,8 @@ def test_bad_replay_options_are_one_error_before_any_file(
     assert replayed == []
     with pytest.raises(TypeError, match="presett"):
         adp.fleet.audit_files(tmp_path, presett="paper")
+    with pytest.raises(adp.InputTypeError, match="label"):
+        adp.fleet.audit_files(tmp_path, label="x")  # each row is labelled by its path
     assert replayed == []
     assert len(adp.fleet.audit_files(tmp_path, preset="paper").episodes) == 3
 
