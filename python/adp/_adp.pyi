@@ -16,6 +16,7 @@ __all__ = [
     "Replay",
     "__version__",
     "cli_main",
+    "cli_signals",
     "episode_columns",
     "failed_report",
     "flops",
@@ -44,8 +45,9 @@ _I64 = npt.NDArray[np.int64]
 
 @final
 class Decision:
-    """One gate decision: the state of window ``window``, decided when window
-    ``closed_window = window - 1`` closed (SPEC §4)."""
+    """One gate decision: the state of window ``window`` (numbered from 1: ``0`` is an
+    ``InvalidValueError``), decided when window ``closed_window = window - 1`` closed
+    (SPEC §4)."""
 
     def __new__(
         cls,
@@ -331,6 +333,7 @@ class Replay:
     def __len__(self) -> int: ...
 
 def cli_main(argv: Sequence[str]) -> int: ...
+def cli_signals() -> None: ...
 def episode_columns() -> list[tuple[str, Literal["int", "float", "str"]]]: ...
 def failed_report(path: str, error: str) -> dict[str, Any]: ...
 def task_totals(episodes: Iterable[Mapping[str, Any]]) -> dict[str, Any]: ...
