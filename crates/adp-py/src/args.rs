@@ -15,7 +15,7 @@ use std::str::FromStr;
 use adp_core::error::brief;
 use pyo3::exceptions::PyOverflowError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyFloat, PyInt, PyString};
+use pyo3::types::{PyFloat, PyInt, PyString};
 use strum::VariantArray;
 
 use crate::convert;
@@ -34,17 +34,6 @@ fn is_integer(obj: &Bound<'_, PyAny>) -> bool {
     obj.is_instance_of::<PyInt>() || obj.hasattr("__index__").unwrap_or(false)
 }
 
-/// Whether `obj` is a bool (`True`, `False`, `numpy.bool_`), which is no number here.
-pub fn is_bool(obj: &Bound<'_, PyAny>) -> bool {
-    if obj.is_instance_of::<PyBool>() {
-        return true;
-    }
-    let ty = obj.get_type();
-    let module = ty.module().map(|m| m.to_string()).unwrap_or_default();
-    let name = ty.name().map(|n| n.to_string()).unwrap_or_default();
-    module == "numpy" && (name == "bool" || name == "bool_")
-}
-
 /// A non-negative integer argument no larger than `max`.
 pub fn uint(obj: &Bound<'_, PyAny>, name: &str, max: u64) -> PyResult<u64> {
     uint_in(obj, name, 0, max)
@@ -53,7 +42,7 @@ pub fn uint(obj: &Bound<'_, PyAny>, name: &str, max: u64) -> PyResult<u64> {
 /// An integer argument in `min..=max` (a bool is not one); the message of a value
 /// outside states that range.
 pub fn uint_in(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyResult<u64> {
-    if obj.is_instance_of::<PyFloat>() || is_bool(obj) || !is_integer(obj) {
+    if obj.is_instance_of::<PyFloat>() || convert::is_bool(obj) || !is_integer(obj) {
         return Err(errors::input_type(
             name,
             format!("expected an integer, got {}", convert::type_name(obj)),
@@ -82,7 +71,7 @@ fn out_of_range(obj: &Bound<'_, PyAny>, name: &str, min: u64, max: u64) -> PyErr
 /// A float argument (a Python `float` or `int`, a NumPy scalar; not a bool); NaN and
 /// ±Inf pass (the callee decides what they mean).
 pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
-    if obj.is_instance_of::<PyString>() || obj.is_none() || is_bool(obj) {
+    if obj.is_instance_of::<PyString>() || obj.is_none() || convert::is_bool(obj) {
         return Err(errors::input_type(
             name,
             format!("expected a number, got {}", convert::type_name(obj)),

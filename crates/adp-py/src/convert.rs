@@ -175,17 +175,28 @@ pub fn floats<const N: usize>(
 /// or the dtype of a NumPy array.
 fn holds_bools(obj: &Bound<'_, PyAny>) -> bool {
     if let Ok(list) = obj.cast::<PyList>() {
-        return list.iter().any(|item| crate::args::is_bool(&item));
+        return list.iter().any(|item| is_bool(&item));
     }
     if let Ok(tuple) = obj.cast::<PyTuple>() {
-        return tuple.iter().any(|item| crate::args::is_bool(&item));
+        return tuple.iter().any(|item| is_bool(&item));
     }
     if let Ok(array) = obj.cast::<numpy::PyUntypedArray>() {
         return array.dtype().kind() == b'b';
     }
     obj.try_iter()
-        .map(|items| items.flatten().any(|item| crate::args::is_bool(&item)))
+        .map(|items| items.flatten().any(|item| is_bool(&item)))
         .unwrap_or(false)
+}
+
+/// Whether `obj` is a bool (`True`, `False`, `numpy.bool_`), which is no number here.
+pub fn is_bool(obj: &Bound<'_, PyAny>) -> bool {
+    if obj.is_instance_of::<PyBool>() {
+        return true;
+    }
+    let ty = obj.get_type();
+    let module = ty.module().map(|m| m.to_string()).unwrap_or_default();
+    let name = ty.name().map(|n| n.to_string()).unwrap_or_default();
+    module == "numpy" && (name == "bool" || name == "bool_")
 }
 
 /// The name of `obj`'s type, for messages.
