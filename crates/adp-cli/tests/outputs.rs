@@ -374,31 +374,52 @@ fn a_reader_that_leaves_early_loses_no_file_output() {
 }
 
 #[test]
-fn a_run_refused_for_its_options_replaces_an_earlier_report() {
-    // An earlier run's success must not stay in --report when this run replays nothing.
+fn a_run_refused_before_its_replay_replaces_an_earlier_report() {
+    // An earlier run's success must not stay in --report when this run replays nothing,
+    // whatever stopped it: options, an input that cannot be opened, a folder, refused
+    // combinations of inputs and outputs.
     let dir = TempDir::new("out-options");
     let log = log_file(&dir);
     let report = dir.path("report.jsonl");
     let missing = dir.path("missing.toml");
-    let bad: [&[&str]; 5] = [
-        &["--preset", "nope"],
-        &["--model", "nope"],
-        &["--config", s(&missing)],
-        &["--ratio", "2"],
-        &["--field", "nope=x"],
+    let folder = dir.path("folder");
+    std::fs::create_dir(&folder).unwrap();
+    let (plot, copy) = (dir.path("p.svg"), dir.path("w.mcap"));
+    let (l, m, d) = (s(&log), s(&missing), s(&folder));
+    let bad: [(&[&str], &[&str]); 11] = [
+        (&[l], &["--preset", "nope"]),
+        (&[l], &["--model", "nope"]),
+        (&[l], &["--config", m]),
+        (&[l], &["--ratio", "2"]),
+        (&[l], &["--field", "nope=x"]),
+        (&[m], &[]),
+        (&[d], &[]),
+        (&[l, l], &["--plot", s(&plot)]),
+        (&["/dev/null"], &["--write", s(&copy)]),
+        (&[l], &["--plot", d]),
+        (&[m, l], &["--preset", "nope"]),
     ];
-    for flags in bad {
-        let r = run(["replay", s(&log), "--report", s(&report)]);
+    for (files, flags) in bad {
+        let r = run(["replay", l, "--report", s(&report)]);
         assert_eq!(r.code, 0, "{}", r.stderr);
-        let mut args = vec!["replay", s(&log), "--report", s(&report)];
+        let mut args = vec!["replay"];
+        args.extend_from_slice(files);
+        args.extend_from_slice(&["--report", s(&report)]);
         args.extend_from_slice(flags);
         let r = run(&args);
-        assert_eq!(r.code, 2, "{flags:?}: {}", r.stderr);
+        assert_eq!(r.code, 2, "{args:?}: {}", r.stderr);
         let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
-        assert_eq!(rows.len(), 1, "{flags:?}");
-        assert_eq!(rows[0]["outcome"], "failed", "{flags:?}");
-        assert_eq!(rows[0]["path"], s(&log), "{flags:?}");
+        assert_eq!(rows.len(), files.len(), "{args:?}");
+        for (row, file) in rows.iter().zip(files) {
+            assert_ne!(row["outcome"], "success", "{args:?}");
+            assert_eq!(row["path"], *file, "{args:?}");
+        }
     }
+    // A report that is an input is never written, whatever else goes wrong.
+    let before = std::fs::read(&log).unwrap();
+    let r = run(["replay", l, "--report", l, "--preset", "nope"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert_eq!(std::fs::read(&log).unwrap(), before);
 }
 
 /// Starts adp-cli with stdout piped to the caller, who may leave early.

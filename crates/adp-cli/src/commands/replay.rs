@@ -5,6 +5,7 @@
 //! Orchestration only: the replay itself is `adp_replay`'s, the output is
 //! [`render`](crate::render)'s, the files are [`output`](crate::output)'s.
 
+use std::cell::Cell;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::sync::Arc;
@@ -54,7 +55,40 @@ pub fn options(args: &ReplayArgs) -> Result<ReplayOptions> {
 }
 
 /// Runs the command.
+///
+/// Whatever stops a run before its `--report` is written (an input that cannot be
+/// opened, options refused, a pipe named twice, `--write` of a pipe), each input's row
+/// says why, so that an earlier run's report never stays in place as if this one had
+/// succeeded; the report is left alone only when it would overwrite an input.
 pub fn run(args: &ReplayArgs) -> Result<Outcome> {
+    let reported = Cell::new(false);
+    let result = replay_files(args, &reported);
+    if let (Err(e), Some(report), false) = (&result, &args.report, reported.get()) {
+        let safe = output::check(
+            &inputs(args),
+            &[Named {
+                flag: "--report",
+                path: report,
+            }],
+        );
+        if safe.is_ok() {
+            let why = format!("{e:#}");
+            let rows: Vec<EpisodeReport> = args
+                .files
+                .iter()
+                .map(|p| EpisodeReport::of_error(&p.display().to_string(), &why, None))
+                .collect();
+            // The run's own error is the one to report; this write's, if any, goes too.
+            if let Err(w) = Pending::create(report).and_then(|p| output::write_reports(p, &rows)) {
+                return Err(w.context(format!("{e:#}")));
+            }
+        }
+    }
+    result
+}
+
+/// The inputs named on the command line: the logs and `--config`.
+fn inputs(args: &ReplayArgs) -> Vec<Named<'_>> {
     let mut inputs: Vec<Named<'_>> = args
         .files
         .iter()
@@ -69,6 +103,11 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
             path: config,
         });
     }
+    inputs
+}
+
+/// The run; `reported` is set once `--report` is written.
+fn replay_files(args: &ReplayArgs, reported: &Cell<bool>) -> Result<Outcome> {
     let outputs: Vec<Named<'_>> = [
         ("--write", &args.write),
         ("--plot", &args.plot),
@@ -77,25 +116,9 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
     .into_iter()
     .filter_map(|(flag, p)| p.as_deref().map(|path| Named { flag, path }))
     .collect();
-    output::check(&inputs, &outputs)?;
+    output::check(&inputs(args), &outputs)?;
     read_once(&args.files)?;
-    let options = match options(args) {
-        Ok(options) => options,
-        Err(e) => {
-            // Nothing was replayed: each input's row says why, so that an earlier run's
-            // report does not stay in place as if this run had succeeded.
-            if let Some(report) = &args.report {
-                let why = format!("{e:#}");
-                let rows: Vec<EpisodeReport> = args
-                    .files
-                    .iter()
-                    .map(|p| EpisodeReport::of_error(&p.display().to_string(), &why, None))
-                    .collect();
-                output::write_reports(Pending::create(report)?, &rows)?;
-            }
-            return Err(e);
-        }
-    };
+    let options = options(args)?;
     if args.files.len() > 1 {
         if args.plot.is_some() || args.write.is_some() {
             bail!(
@@ -103,9 +126,9 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
                 args.files.len()
             );
         }
-        return many(args, &options);
+        return many(args, &options, reported);
     }
-    one(args, &options, &args.files[0])
+    one(args, &options, &args.files[0], reported)
 }
 
 /// Refuses an input that is not a regular file (a pipe, `/dev/stdin`, a device) named
@@ -162,7 +185,12 @@ impl Outputs {
     }
 }
 
-fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcome> {
+fn one(
+    args: &ReplayArgs,
+    options: &ReplayOptions,
+    path: &Path,
+    reported: &Cell<bool>,
+) -> Result<Outcome> {
     let label = path.display().to_string();
     let format = args.output_format();
     // Opened once: the replay, a second pass and the copy read this one handle.
@@ -209,6 +237,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
             if let Some(pending) = outputs.report.take() {
                 let row = EpisodeReport::of_error(&label, &format!("{e:#}"), damage.as_deref());
                 output::write_reports(pending, &[row])?;
+                reported.set(true);
             }
             if damage.is_some() {
                 // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
@@ -242,6 +271,7 @@ fn one(args: &ReplayArgs, options: &ReplayOptions, path: &Path) -> Result<Outcom
     }
     if let Some(pending) = outputs.report.take() {
         output::write_reports(pending, &[options.report(&label, &report)])?;
+        reported.set(true);
     }
     Ok(report.outcome())
 }
@@ -262,7 +292,7 @@ fn disagreement(label: &str, report: &FileReport) -> Option<String> {
     (!a.agrees()).then(|| format!("{label}:\n{}", summary::audit(report)))
 }
 
-fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
+fn many(args: &ReplayArgs, options: &ReplayOptions, reported: &Cell<bool>) -> Result<Outcome> {
     let format = args.output_format();
     let report_out = args.report.as_deref().map(Pending::create).transpose()?;
     let total: u64 = args
@@ -326,6 +356,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions) -> Result<Outcome> {
         .collect();
     if let Some(pending) = report_out {
         output::write_reports(pending, &reports)?;
+        reported.set(true);
     }
     let mut out = BufWriter::new(std::io::stdout().lock());
     if format == Format::Csv {
