@@ -78,10 +78,9 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
                 .iter()
                 .map(|p| EpisodeReport::of_error(&p.display().to_string(), &why, None))
                 .collect();
-            // The run's own error is the one to report; this write's, if any, goes too.
-            if let Err(w) = Pending::create(report).and_then(|p| output::write_reports(p, &rows)) {
-                return Err(w.context(format!("{e:#}")));
-            }
+            // The run's own error is the one said; a report that cannot be written
+            // either (a full disk) says nothing more.
+            let _ = Pending::create(report).and_then(|p| output::write_reports(p, &rows));
         }
     }
     result
