@@ -525,3 +525,37 @@ fn a_named_topic_the_log_lacks_is_named_in_the_error() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("/nope"), "{}", r.stderr);
 }
+
+#[test]
+fn a_huge_record_length_never_reserves_more_than_the_file_holds() {
+    // A record header declaring 400 GiB at the end of a small log: with the record limit
+    // raised (--max-memory 2^20 MiB) the reader reserved the declared length up front and
+    // aborted; the limit is cut to the file's size, so it is a damaged length.
+    let dir = TempDir::new("hostile-record-length");
+    let e = episode(8, 6, 8);
+    let mut bytes = json_log(&e, &JsonLog::default());
+    // Cut at the data section's end (the DataEnd record, opcode 0x0f): the header follows.
+    let mut at = 8;
+    while bytes[at] != 0x0f {
+        at += 9 + u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    bytes.truncate(at);
+    bytes.push(0x04);
+    bytes.extend_from_slice(&(400u64 << 30).to_le_bytes());
+    bytes.extend_from_slice(&[b'x'; 100]);
+    let f = dir.file("long.mcap", &bytes);
+    for command in ["replay", "inspect"] {
+        let r = run([command, f.to_str().unwrap(), "--max-memory", "1048576"]);
+        assert!(
+            matches!(r.code, 0 | 3),
+            "{command}: exit {}: {}",
+            r.code,
+            r.stderr
+        );
+        assert!(
+            r.stderr.contains("declares 429496729600 bytes"),
+            "{}",
+            r.stderr
+        );
+    }
+}

@@ -48,6 +48,10 @@ pub struct ReadOptions {
     /// channels. Past it the reader stops and [`EventReader::over_budget`] says which
     /// record went over.
     pub max_memory: usize,
+    /// The input's length when it is a regular file or bytes in memory (`None`: a
+    /// stream, or not known), set by [`ReadOptions::for_input`]: no top-level record is
+    /// longer than the input, so none is reserved longer.
+    pub input_size: Option<u64>,
 }
 
 /// The reader's default byte budget ([`ReadOptions::max_memory`]): 256 MiB.
@@ -65,6 +69,7 @@ impl Default for ReadOptions {
             max_record_bytes: 256 << 20,
             read_size: 256 << 10,
             max_memory: DEFAULT_MAX_MEMORY,
+            input_size: None,
         }
     }
 }
@@ -82,6 +87,20 @@ impl ReadOptions {
         })
     }
 
+    /// These options for an input of `size` bytes (`None`: a stream of unknown length).
+    /// The reader reserves a top-level record's declared length before reading it, and
+    /// such a record is never longer than the file that holds it: the limit for them is
+    /// cut to the size, and for a stream to the default (256 MiB), so that a damaged
+    /// length never reserves more than the input could hold, whatever
+    /// [`max_record_bytes`](Self::max_record_bytes) was raised to. A chunk's records,
+    /// decompressed, keep the whole limit.
+    pub fn for_input(&self, size: Option<u64>) -> ReadOptions {
+        ReadOptions {
+            input_size: size,
+            ..self.clone()
+        }
+    }
+
     pub(crate) fn walk_options(&self) -> Result<WalkOptions> {
         if self.max_record_bytes < 64 || self.read_size == 0 {
             return Err(Error::invalid(
@@ -89,8 +108,13 @@ impl ReadOptions {
                 "max_record_bytes must be at least 64 and read_size positive",
             ));
         }
+        let cap = match self.input_size {
+            Some(size) => usize::try_from(size).unwrap_or(usize::MAX).max(64),
+            None => ReadOptions::default().max_record_bytes,
+        };
         Ok(WalkOptions {
-            max_record_bytes: self.max_record_bytes,
+            max_record_bytes: self.max_record_bytes.min(cap),
+            max_chunk_bytes: self.max_record_bytes,
             read_size: self.read_size,
         })
     }

@@ -167,7 +167,10 @@ pub(crate) trait Sink {
 /// Options of the walk.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct WalkOptions {
+    /// The longest top-level record (cut to the input's size).
     pub max_record_bytes: usize,
+    /// The longest chunk, decompressed, and record inside one.
+    pub max_chunk_bytes: usize,
     pub read_size: usize,
 }
 
@@ -354,7 +357,7 @@ impl<R: Read> Walker<R> {
                         data,
                         at,
                         &mut self.inner,
-                        self.opts.max_record_bytes,
+                        self.opts.max_chunk_bytes,
                         sink,
                     );
                     return true;

@@ -186,7 +186,19 @@ impl LogSource {
                 source,
             })?,
         };
-        Ok(EventReader::new(input, options)?)
+        let options = options.for_input(self.regular_size());
+        Ok(EventReader::new(input, &options)?)
+    }
+
+    /// The length of a regular file or of bytes in memory; `None` for a stream.
+    fn regular_size(&self) -> Option<u64> {
+        let regular = |m: std::fs::Metadata| m.is_file().then_some(m.len());
+        match self {
+            LogSource::Bytes(b) => Some(b.len() as u64),
+            LogSource::Stream(_) => None,
+            LogSource::File { file, .. } => file.metadata().ok().and_then(regular),
+            LogSource::Path(p) => std::fs::metadata(p).ok().and_then(regular),
+        }
     }
 }
 

@@ -18,7 +18,12 @@ pub fn run(args: &InspectArgs) -> Result<Outcome> {
     let options = args.topics.read_options()?;
     // Opened once (a named pipe cannot be opened twice).
     let file = open_file(&args.file)?;
-    let report = adp_log::inspect_reader(file, &options)
+    let size = file
+        .metadata()
+        .ok()
+        .filter(|m| m.is_file())
+        .map(|m| m.len());
+    let report = adp_log::inspect_reader(file, &options.for_input(size))
         .with_context(|| format!("cannot inspect {}", args.file.display()))?;
     if let Some(Ending::EndedEarly(e)) = &report.ending {
         if matches!(e.reason, EndReason::Empty | EndReason::NotMcap { .. }) {
