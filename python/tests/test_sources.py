@@ -134,3 +134,13 @@ def test_a_read_returning_more_than_asked_loses_nothing(extra: int, long_log: by
     assert got["ending"] == "intact"
     assert got == expected
     assert got["audit"] == "agrees"
+
+
+def test_a_config_pipe_with_no_writer_is_refused_not_waited_on(tmp_path: Path) -> None:
+    # It blocked in open(), Ctrl-C ignored; a regression hangs (the harness's timeout).
+    fifo = tmp_path / "prune_v2_config.json"
+    os.mkfifo(fifo)
+    with pytest.raises(adp.ConfigError, match="nothing to read"):
+        adp.replay(EXAMPLE, config=fifo)
+    with pytest.raises(adp.ConfigError, match="nothing to read"):
+        adp.Gate.from_config(fifo)

@@ -238,10 +238,22 @@ fn a_config_reader_stops_reading_at_the_cap() {
         .unwrap();
     assert!(made.success(), "mkfifo {}", fifo.display());
     let limit = 16 * MAX_CONFIG_BYTES;
+    // A config pipe is read when its writer is there (it is never waited for): a reader
+    // that reads nothing holds the pipe open until the feeder has opened its end.
+    let holder = {
+        use std::os::unix::fs::OpenOptionsExt;
+        std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(0o4000) // O_NONBLOCK on Linux
+            .open(&fifo)
+            .unwrap()
+    };
+    let (opened, ready) = std::sync::mpsc::channel();
     let feeder = {
         let fifo = fifo.clone();
         std::thread::spawn(move || {
             let mut f = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+            opened.send(()).unwrap();
             let block = vec![b' '; 4096];
             let mut written = 0_u64;
             // Stops when the reader has closed its end (EPIPE; the test harness ignores
@@ -255,7 +267,9 @@ fn a_config_reader_stops_reading_at_the_cap() {
             written
         })
     };
+    ready.recv().unwrap();
     let err = Config::from_path(&fifo).unwrap_err().to_string();
+    drop(holder); // no reader left: the feeder's next write fails and it stops
     let written = feeder.join().unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(err.contains("larger than"), "{err}");
@@ -264,6 +278,24 @@ fn a_config_reader_stops_reading_at_the_cap() {
         written <= MAX_CONFIG_BYTES + 1 + (1 << 20),
         "{written} bytes fed to a reader capped at {MAX_CONFIG_BYTES}"
     );
+}
+
+/// A config that is a named pipe nobody writes to is refused at once ("nothing to
+/// read"), never waited on (`adp.replay(config=fifo)` hung in `open()`, Ctrl-C ignored).
+#[cfg(unix)]
+#[test]
+fn a_config_pipe_with_no_writer_is_refused_at_once() {
+    let dir = std::env::temp_dir().join(format!("adp-hostile-nowriter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("config.toml");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let err = Config::from_path(&fifo).unwrap_err().to_string();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(err.contains("nothing to read"), "{err}");
 }
 
 #[test]

@@ -15,16 +15,24 @@ use crate::{Error, Result};
 /// larger (`/dev/zero`, a log given by mistake) is refused before it fills memory.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
-/// Reads a config file of at most [`MAX_CONFIG_BYTES`] as UTF-8 text.
+/// Reads a config file of at most [`MAX_CONFIG_BYTES`] as UTF-8 text. A named pipe
+/// (`--config <(…)`) is read as it comes, but never waited on to be opened: with no
+/// writer, it holds nothing, and saying so beats a process that hangs in `open()`.
 fn read_capped(path: &std::path::Path) -> Result<String> {
     use std::io::Read;
     let shown = brief(&path.display().to_string());
     let fail = |e: &dyn std::fmt::Display| Error::Config(format!("{shown}: {e}"));
-    let file = std::fs::File::open(path).map_err(|e| fail(&e))?;
+    let file = open_without_waiting(path).map_err(|e| fail(&e))?;
+    let regular = file.metadata().is_ok_and(|m| m.is_file());
     let mut bytes = Vec::new();
     file.take(MAX_CONFIG_BYTES + 1)
         .read_to_end(&mut bytes)
         .map_err(|e| fail(&e))?;
+    if bytes.is_empty() && !regular {
+        return Err(fail(
+            &"nothing to read (a named pipe or device that no one writes to)",
+        ));
+    }
     if bytes.len() as u64 > MAX_CONFIG_BYTES {
         return Err(fail(&format!(
             "larger than {} KiB: not a config file",
@@ -32,6 +40,25 @@ fn read_capped(path: &std::path::Path) -> Result<String> {
         )));
     }
     String::from_utf8(bytes).map_err(|_| fail(&"not UTF-8 text"))
+}
+
+/// Opens `path` for reading without waiting for a named pipe's writer, then reads it as
+/// usual (blocking: a writer that is there is waited for).
+fn open_without_waiting(path: &std::path::Path) -> std::io::Result<std::fs::File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(rustix::fs::OFlags::NONBLOCK.bits() as i32);
+    }
+    let file = options.open(path)?;
+    #[cfg(unix)]
+    {
+        let flags = rustix::fs::fcntl_getfl(&file)?;
+        rustix::fs::fcntl_setfl(&file, flags - rustix::fs::OFlags::NONBLOCK)?;
+    }
+    Ok(file)
 }
 
 /// Parses JSON, refusing an object that repeats a key (serde_json keeps the last one
