@@ -220,6 +220,20 @@ fn config_files_are_read_with_a_size_cap() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A named pipe `config.toml` in a new folder of its own (the folder, the pipe).
+#[cfg(unix)]
+fn config_fifo(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir().join(format!("adp-hostile-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("config.toml");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo {}", fifo.display());
+    (dir, fifo)
+}
+
 /// The cap bounds what is read, not only what is kept: a FIFO fed up to 16 caps' worth of
 /// spaces gives up at the cap, so the feeder gets no further than the cap plus the pipe's
 /// buffer.
@@ -229,14 +243,7 @@ fn a_config_reader_stops_reading_at_the_cap() {
     use adp_core::config::MAX_CONFIG_BYTES;
     use std::io::Write;
 
-    let dir = std::env::temp_dir().join(format!("adp-hostile-fifo-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let fifo = dir.join("config.toml");
-    let made = std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap();
-    assert!(made.success(), "mkfifo {}", fifo.display());
+    let (dir, fifo) = config_fifo("cap");
     let limit = 16 * MAX_CONFIG_BYTES;
     // A config pipe is read when its writer is there (it is never waited for): a reader
     // that reads nothing holds the pipe open until the feeder has opened its end.
@@ -285,14 +292,7 @@ fn a_config_reader_stops_reading_at_the_cap() {
 #[cfg(unix)]
 #[test]
 fn a_config_pipe_with_no_writer_is_refused_at_once() {
-    let dir = std::env::temp_dir().join(format!("adp-hostile-nowriter-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let fifo = dir.join("config.toml");
-    let made = std::process::Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap();
-    assert!(made.success());
+    let (dir, fifo) = config_fifo("nowriter");
     let err = Config::from_path(&fifo).unwrap_err().to_string();
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(err.contains("nothing to read"), "{err}");
