@@ -27,9 +27,11 @@ def main(argv: Optional[list[str]] = None) -> NoReturn:
     args = list(sys.argv if argv is None else argv)
     if not args:
         args = ["adp-cli"]
-    # What Python buffered so far goes out before the Rust code writes to the same files.
-    sys.stdout.flush()
-    sys.stderr.flush()
+    # What Python buffered so far goes out before the Rust code writes to the same files
+    # (a stream is None when its descriptor was closed: `adp-cli … >&-`).
+    for stream in (sys.stdout, sys.stderr):
+        if stream is not None:
+            stream.flush()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         cli_signals()

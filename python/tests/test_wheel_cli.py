@@ -173,3 +173,18 @@ def test_ctrl_c_stops_a_replay(wheel_cli: Path, long_log: Path, repo: Path) -> N
         f"the pipe holds {capacity}"
     )
     assert lines < LONG_WINDOWS // 4
+
+
+@pytest.mark.parametrize("closed", ["stdout", "stderr"])
+def test_a_closed_stdout_or_stderr_still_runs_as_the_binary(
+    wheel_cli: Path, repo: Path, tmp_path: Path, closed: str
+) -> None:
+    # `adp-cli … >&-` or `2>&-`: Python gives a closed descriptor's stream as None; the
+    # command flushed it and died (exit 1, no report). It runs as the binary does.
+    report = tmp_path / "r.jsonl"
+    example = repo / "examples" / "pick_place.mcap"
+    command = f'"{wheel_cli}" replay "{example}" --report "{report}"'
+    redirect = ">&-" if closed == "stdout" else "2>&-"
+    out = subprocess.run(["sh", "-c", f"{command} {redirect}"], capture_output=True, check=False)
+    assert out.returncode == 0, out
+    assert '"outcome":"success"' in report.read_text()

@@ -242,9 +242,9 @@ fn standard_stream(_meta: &Metadata) -> Option<File> {
     None
 }
 
-/// Whether `path` names the file this process's stdout writes to (`/dev/stdout`, or the
-/// file stdout is redirected to).
-pub fn is_stdout(path: &Path) -> bool {
+/// Whether `path` names the file this process's stdout or stderr writes to
+/// (`/dev/stdout`, `/dev/stderr`, or the file either is redirected to).
+pub fn is_standard_stream(path: &Path) -> bool {
     #[cfg(unix)]
     {
         use std::os::fd::AsFd;
@@ -252,12 +252,21 @@ pub fn is_stdout(path: &Path) -> bool {
         let Ok(target) = std::fs::metadata(path) else {
             return false;
         };
-        let Ok(stdout) = std::io::stdout().as_fd().try_clone_to_owned() else {
-            return false;
+        let same = |fd: std::io::Result<std::os::fd::OwnedFd>| {
+            fd.ok().map(File::from).is_some_and(|f| {
+                f.metadata()
+                    .is_ok_and(|m| m.dev() == target.dev() && m.ino() == target.ino())
+            })
         };
-        File::from(stdout)
-            .metadata()
-            .is_ok_and(|m| m.dev() == target.dev() && m.ino() == target.ino())
+        // `/dev/null` (the device, by any name) keeps nothing: a copy there mixes with
+        // nothing, whatever else is redirected to it.
+        let null = std::fs::metadata("/dev/null").is_ok_and(|n| {
+            use std::os::unix::fs::FileTypeExt;
+            target.file_type().is_char_device() && n.rdev() == target.rdev()
+        });
+        !null
+            && (same(std::io::stdout().as_fd().try_clone_to_owned())
+                || same(std::io::stderr().as_fd().try_clone_to_owned()))
     }
     #[cfg(not(unix))]
     {

@@ -122,15 +122,26 @@ fn the_annotated_copy_goes_through_pipes_and_devices() {
                 .is_char_device()
         );
     }
-    // Onto stdout, which carries the decisions too, the copy would be no MCAP file.
-    let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
-        .args(["replay", s(&log), "--write", "/dev/stdout"])
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.path("stdout.txt")).unwrap())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert_eq!(status.code(), Some(2));
+    // Onto stdout or stderr, which carry the decisions and diagnostics too, the copy
+    // would be no MCAP file; /dev/null, where both may go, keeps nothing to mix with.
+    let file = |name: &str| Stdio::from(std::fs::File::create(dir.path(name)).unwrap());
+    let null = || Stdio::from(std::fs::File::create("/dev/null").unwrap());
+    let stderr_file = dir.path("stderr.mcap");
+    for (target, stdout, stderr, code) in [
+        ("/dev/stdout", file("stdout.txt"), Stdio::null(), 2),
+        ("/dev/stderr", Stdio::null(), file("stderr.txt"), 2),
+        (s(&stderr_file), Stdio::null(), file("stderr.mcap"), 2),
+        ("/dev/null", null(), null(), 0),
+    ] {
+        let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+            .args(["replay", s(&log), "--write", target])
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .stderr(stderr)
+            .status()
+            .unwrap();
+        assert_eq!(status.code(), Some(code), "--write {target}");
+    }
     assert!(temporaries(dir.0.as_path()).is_empty());
     // The spooled copy (in the system's temporary folder) is gone too.
     let spooled = temporaries(&std::env::temp_dir());

@@ -200,10 +200,15 @@ fn one(
              is a pipe, a terminal or a device, which can be read once; save it to a file first"
         );
     }
-    if let Some(w) = args.write.as_deref().filter(|w| output::is_stdout(w)) {
+    if let Some(w) = args
+        .write
+        .as_deref()
+        .filter(|w| output::is_standard_stream(w))
+    {
         bail!(
-            "--write {}: stdout carries the decisions too, and a log copy mixed with them \
-             is no MCAP file; write the copy to a file or a named pipe",
+            "--write {}: this is where adp-cli's stdout or stderr goes, which carry the \
+             decisions and the diagnostics too, and a log copy mixed with them is no MCAP \
+             file; write the copy to a file or a named pipe",
             w.display()
         );
     }
