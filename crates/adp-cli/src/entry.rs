@@ -19,6 +19,9 @@ use crate::commands;
 /// of the error chain).
 fn broken_pipe(e: &anyhow::Error) -> bool {
     use std::io::ErrorKind::BrokenPipe;
+    if e.downcast_ref::<crate::output::Unwritten>().is_some() {
+        return false; // an output file's reader, not stdout's
+    }
     e.chain().any(|c| {
         let io = c.downcast_ref::<std::io::Error>().or_else(|| {
             c.downcast_ref::<adp_replay::ReplayError>()

@@ -462,10 +462,9 @@ impl Pending {
             let f = f
                 .into_inner()
                 .map_err(|e| e.into_error())
-                .with_context(|| format!("cannot write {shown}"))?;
+                .with_context(|| Unwritten(shown.clone()))?;
             if matches!(self.sink, Sink::Replace { .. }) {
-                f.sync_all()
-                    .with_context(|| format!("cannot write {shown}"))?;
+                f.sync_all().with_context(|| Unwritten(shown.clone()))?;
             }
         }
         if let Sink::Replace {
@@ -476,10 +475,10 @@ impl Pending {
         {
             let mut temps = temporary();
             if *linked {
-                copy_into(temp, target).with_context(|| format!("cannot write {shown}"))?;
+                copy_into(temp, target).with_context(|| Unwritten(shown.clone()))?;
                 let _ = std::fs::remove_file(temp);
             } else {
-                std::fs::rename(temp, target).with_context(|| format!("cannot write {shown}"))?;
+                std::fs::rename(temp, target).with_context(|| Unwritten(shown.clone()))?;
             }
             temps.retain(|t| t != temp);
             drop(temps);
@@ -494,7 +493,7 @@ impl Pending {
             let _ = std::fs::remove_file(&*temp);
             temps.retain(|t| t != temp);
             drop(temps);
-            copied.with_context(|| format!("cannot write {shown}"))?;
+            copied.with_context(|| Unwritten(shown.clone()))?;
             self.sink = Sink::InPlace;
         }
         Ok(())
@@ -509,6 +508,19 @@ impl Drop for Pending {
             let _ = std::fs::remove_file(temp);
             temps.retain(|t| t != temp);
         }
+    }
+}
+
+/// "cannot write OUTPUT": the context of every failure to write an output file. A
+/// broken pipe under it is an output's reader that went away before the file was whole
+/// (`--plot FIFO` read by `head -c`), a failure; only stdout's reader may leave early
+/// (see [`crate::entry`]).
+#[derive(Debug)]
+pub struct Unwritten(pub String);
+
+impl std::fmt::Display for Unwritten {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cannot write {}", self.0)
     }
 }
 
@@ -573,7 +585,7 @@ pub fn write(mut pending: Pending, bytes: &[u8]) -> Result<()> {
     pending
         .writer()
         .write_all(bytes)
-        .with_context(|| format!("cannot write {shown}"))?;
+        .with_context(|| Unwritten(shown.clone()))?;
     pending.commit()
 }
 
@@ -584,12 +596,11 @@ pub fn write(mut pending: Pending, bytes: &[u8]) -> Result<()> {
 pub fn write_reports(mut pending: Pending, reports: &[EpisodeReport]) -> Result<()> {
     let shown = pending.path().display().to_string();
     for r in reports {
-        serde_json::to_writer(pending.writer(), r)
-            .with_context(|| format!("cannot write {shown}"))?;
+        serde_json::to_writer(pending.writer(), r).with_context(|| Unwritten(shown.clone()))?;
         pending
             .writer()
             .write_all(b"\n")
-            .with_context(|| format!("cannot write {shown}"))?;
+            .with_context(|| Unwritten(shown.clone()))?;
     }
     pending.commit()
 }
@@ -619,7 +630,7 @@ pub fn write_copy(
     let mut options = CopyOptions::default();
     options.read.max_memory = max_memory;
     let (file, report) = adp_log::copy_with_decisions(reader, file, decisions, &options)
-        .with_context(|| format!("cannot write {shown}"))?;
+        .with_context(|| Unwritten(shown.clone()))?;
     pending.commit_with(Some(file))?;
     diag!(
         "wrote {}: {} messages copied, {} replayed decisions on {}",

@@ -444,6 +444,33 @@ fn leaving_early(args: &[&str]) -> std::process::Child {
         .unwrap()
 }
 
+#[test]
+fn an_output_whose_reader_leaves_early_is_a_failure_not_success() {
+    // Only stdout's reader may leave early (`| head`); a figure or copy into a named pipe
+    // whose reader stops after 100 bytes was not written, and says so (exit 2).
+    let dir = TempDir::new("out-fifo-reader-leaves");
+    let e = episode(5, 3000, 8);
+    let log = dir.file("long.mcap", &json_log(&e, &JsonLog::default()));
+    for flag in ["--plot", "--write"] {
+        let fifo = dir.path(&format!("out{flag}"));
+        mkfifo(&fifo);
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || {
+                let mut first = [0u8; 100];
+                std::fs::File::open(fifo)
+                    .unwrap()
+                    .read_exact(&mut first)
+                    .unwrap();
+            })
+        };
+        let r = run(["replay", s(&log), flag, s(&fifo), "--json"]);
+        reader.join().unwrap();
+        assert_eq!(r.code, 2, "{flag}: {}", r.stderr);
+        assert!(r.stderr.contains("cannot write"), "{flag}: {}", r.stderr);
+    }
+}
+
 /// Runs adp-cli with stderr onto `stderr` (stdout discarded); its exit code.
 fn code_with_stderr(args: &[&str], stderr: Stdio) -> i32 {
     let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
