@@ -625,7 +625,19 @@ fn the_rules_sum_is_that_of_the_decisions_kept_since_window_1() {
         let kept: Vec<Value> = cut["history"].as_array().unwrap()[4..].to_vec();
         cut["history"] = Value::Array(kept);
         cut["rule"]["sum"] = json!(sum * 2.0);
-        let g: Gate = serde_json::from_value(cut).unwrap();
+        let g: Gate = serde_json::from_value(cut.clone()).unwrap();
         g.validate().unwrap();
+        // ...but never one below the deltas it keeps, which added to it.
+        let kept: f64 = cut["history"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|d| d["delta"].as_f64())
+            .sum();
+        for below in [kept * 0.5, 0.0] {
+            assert!(refused(&cut, &what("a sum below the kept deltas'"), |v| {
+                v["rule"]["sum"] = json!(below);
+            }));
+        }
     }
 }

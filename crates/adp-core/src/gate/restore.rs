@@ -168,23 +168,31 @@ impl Gate {
 }
 
 impl Gate {
-    /// With every decision since window 1 closed kept (the first is for window 2), the
-    /// rule has seen exactly their deltas:
+    /// A cut history bounds the rule from below: at least its deltas, summing to at least
+    /// theirs. With every decision since window 1 closed kept (the first is for window 2),
+    /// the rule has seen exactly their deltas:
     /// its count is theirs and its `Σ δ` their sum, left to right, bit for bit (whatever
     /// the rule, so a sum that no rule reads cannot be forged either).
     fn check_sum(&self) -> Option<String> {
-        if self.history.front().is_none_or(|d| d.closed_window() != 1) {
-            return None;
-        }
         let deltas: Vec<f64> = self.history.iter().filter_map(|d| d.delta).collect();
-        let sum = deltas.iter().fold(0.0, |s, d| s + d);
-        let count = deltas.len() as u64;
-        (self.rule.count() != count || self.rule.sum().to_bits() != sum.to_bits()).then(|| {
+        let kept = deltas.iter().fold(0.0, |s, d| s + d);
+        let (count, sum) = (self.rule.count(), self.rule.sum());
+        if self.history.front().is_none_or(|d| d.closed_window() != 1) {
+            // A cut history: the deltas before it added to the sum, never took from it
+            // (float addition is monotonic, so a sum that started above 0 stays above).
+            return (sum < kept || count < deltas.len() as u64).then(|| {
+                format!(
+                    "the rule has seen {count} deltas summing to {sum}, fewer or less than \
+                     the {} kept decisions' {kept}",
+                    deltas.len()
+                )
+            });
+        }
+        (count != deltas.len() as u64 || sum.to_bits() != kept.to_bits()).then(|| {
             format!(
-                "the rule has seen {} deltas summing to {}, but the decisions kept since \
-                 window 1 closed hold {count} summing to {sum}",
-                self.rule.count(),
-                self.rule.sum()
+                "the rule has seen {count} deltas summing to {sum}, but the decisions kept \
+                 since window 1 closed hold {} summing to {kept}",
+                deltas.len()
             )
         })
     }
