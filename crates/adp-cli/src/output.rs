@@ -310,9 +310,25 @@ fn hard_linked(meta: &Metadata) -> bool {
 
 /// Copies the finished temporary file `temp` into `target` in place (same inode, so
 /// its other hard links see the new contents) and flushes it to disk.
+///
+/// The space the new contents need is reserved first (`fallocate`, keeping the size), so
+/// a disk too full for them fails before a byte of the old contents is overwritten; a
+/// file system that cannot reserve space is copied into as it is.
 fn copy_into(temp: &Path, target: &Path) -> std::io::Result<()> {
     let mut from = File::open(temp)?;
     let mut to = OpenOptions::new().write(true).open(target)?;
+    #[cfg(target_os = "linux")]
+    {
+        let len = from.metadata()?.len();
+        if len > 0 {
+            use rustix::fs::{FallocateFlags, fallocate};
+            match fallocate(&to, FallocateFlags::KEEP_SIZE, 0, len) {
+                Ok(()) => {}
+                Err(e) if e == rustix::io::Errno::NOTSUP || e == rustix::io::Errno::OPNOTSUPP => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
     let n = std::io::copy(&mut from, &mut to)?;
     to.set_len(n)?;
     to.sync_all()

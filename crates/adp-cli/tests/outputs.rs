@@ -471,6 +471,49 @@ fn an_output_whose_reader_leaves_early_is_a_failure_not_success() {
     }
 }
 
+#[test]
+fn a_hard_linked_output_on_a_full_disk_keeps_its_old_contents() {
+    // The copy into a hard-linked file overwrote it in place until the disk was full: a
+    // cut MCAP under both names and the old contents gone. The space is reserved first.
+    let dir = TempDir::new("out-hardlink-full");
+    let e = episode(5, 3000, 8);
+    let log = dir.file("long.mcap", &json_log(&e, &JsonLog::default()));
+    let small = dir.path("small");
+    std::fs::create_dir(&small).unwrap();
+    // Room for the temporary copy, not for a second one.
+    let probe = dir.path("probe.mcap");
+    assert_eq!(run(["replay", s(&log), "--write", s(&probe)]).code, 0);
+    let copy = std::fs::metadata(&probe).unwrap().len();
+    let size = format!("size={}k", copy * 3 / 2 / 1024);
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", &size, "tmpfs", s(&small)])
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: mounting a small tmpfs is not permitted here");
+        return;
+    }
+    let target = small.join("copy.mcap");
+    std::fs::write(&target, b"old contents").unwrap();
+    std::fs::hard_link(&target, small.join("other.mcap")).unwrap();
+    let r = run(["replay", s(&log), "--write", s(&target)]);
+    let kept = (
+        std::fs::read(&target).unwrap(),
+        std::fs::read(small.join("other.mcap")).unwrap(),
+    );
+    let _ = Command::new("umount").arg(&small).status();
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    for (name, bytes) in [("copy.mcap", &kept.0), ("other.mcap", &kept.1)] {
+        assert!(
+            bytes.as_slice() == b"old contents",
+            "{name}: {} bytes, not the old contents: {}",
+            bytes.len(),
+            r.stderr
+        );
+    }
+}
+
 /// Runs adp-cli with stderr onto `stderr` (stdout discarded); its exit code.
 fn code_with_stderr(args: &[&str], stderr: Stdio) -> i32 {
     let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
