@@ -167,7 +167,7 @@ struct EventSink {
     library: String,
     declared: BTreeMap<u16, u64>,
     /// Messages on channel ids not declared (yet): count and first log time, by id.
-    early: BTreeMap<u16, (u64, u64)>,
+    early: BTreeMap<u16, Vec<u64>>,
     notes: Vec<String>,
     /// [`ReadOptions::max_memory`].
     budget: usize,
@@ -463,19 +463,23 @@ impl Sink for EventSink {
         // replay uses they are skipped parts (as undecodable ones are), never silently
         // missing from the windows.
         let early = self.early.remove(&c.id);
-        let (early_messages, mut early_errors) = (early.map_or(0, |(n, _)| n), 0);
-        if let (Some((count, first)), Some((role, _))) = (early, &binding) {
+        let early_messages = early.as_ref().map_or(0, |times| times.len() as u64);
+        let mut early_errors = 0;
+        if let (Some(times), Some((role, _))) = (&early, &binding) {
             let (role, topic) = (*role, short(&c.topic));
-            for _ in 0..count {
-                self.undecodable(
-                    topic.clone(),
-                    role,
-                    "logged before its channel record",
-                    first,
-                );
+            for &t in times {
+                self.undecodable(topic.clone(), role, "logged before its channel record", t);
+                if role == Role::Actions {
+                    // The chunk's window still exists (SPEC §4): invalid input, in place.
+                    self.reorder.push(Event::Chunk(ChunkEvent {
+                        log_time: t,
+                        index: None,
+                        actions: Vec::new(),
+                    }));
+                }
             }
-            early_errors = count;
-        } else if let Some((count, _)) = early {
+            early_errors = early_messages;
+        } else if let Some(count) = early.map(|times| times.len()) {
             self.note(format!(
                 "{count} messages on {} came before its channel record and were skipped",
                 short(&c.topic)
@@ -511,9 +515,10 @@ impl Sink for EventSink {
         });
         self.reorder.saw_time(t);
         let Some(i) = self.channel_index(h.channel_id) else {
-            let e = self.early.entry(h.channel_id).or_insert((0, t));
-            e.0 += 1;
-            e.1 = e.1.min(t);
+            // Kept until the channel is declared (if ever): its time, counted in the budget.
+            if self.hold(8, || format!("the message on channel id {} at log time {t} ns, logged before its channel record", h.channel_id)) {
+                self.early.entry(h.channel_id).or_default().push(t);
+            }
             return;
         };
         let ch = &mut self.channels[i];
@@ -714,7 +719,7 @@ impl<R: Read> EventReader<R> {
                     .into(),
             );
         }
-        let undeclared: u64 = s.early.values().map(|(n, _)| n).sum();
+        let undeclared: u64 = s.early.values().map(|times| times.len() as u64).sum();
         if undeclared > 0 {
             notes.push(format!(
                 "{undeclared} messages on channels the log never declared were skipped"

@@ -610,3 +610,26 @@ fn bytes_after_the_closing_magic_are_noted_not_read() {
         );
     }
 }
+
+#[test]
+fn chunks_before_their_channel_record_are_invalid_windows_in_place() {
+    // Dropped, they renumbered every later window; each is an invalid chunk at its time.
+    let bytes = common::episode(6, 8, WriterOptions::default(), false);
+    let late = channel_record_late(&bytes, "/adp/actions", 2);
+    let chunks = |bytes: &[u8]| -> Vec<(u64, usize)> {
+        common::read(bytes, &ReadOptions::default())
+            .0
+            .into_iter()
+            .filter_map(|e| match e {
+                Event::Chunk(c) => Some((c.log_time, c.actions.len())),
+                _ => None,
+            })
+            .collect()
+    };
+    let (plain, moved) = (chunks(&bytes), chunks(&late));
+    assert_eq!(plain.len(), moved.len(), "every window is still there");
+    for (i, (p, m)) in plain.iter().zip(&moved).enumerate() {
+        assert_eq!(p.0, m.0, "chunk {i} at its own time");
+        assert_eq!(m.1, if i < 2 { 0 } else { p.1 }, "chunk {i}");
+    }
+}
