@@ -278,10 +278,20 @@ impl LogMetadata {
     }
 
     /// Merges a later record into this one: its entries replace equal keys.
-    pub(crate) fn merge(&mut self, later: LogMetadata) {
+    /// Merges a later record's entries into these (a key written again takes the later
+    /// value); returns the key and value bytes of the entries it replaced.
+    pub(crate) fn merge(&mut self, later: LogMetadata) -> (usize, usize) {
         if later.format_version.is_some() {
             self.format_version = later.format_version;
         }
-        self.entries.extend(later.entries);
+        let (mut replaced, mut bytes) = (0, 0);
+        for (key, value) in later.entries {
+            let key_len = key.len();
+            if let Some(old) = self.entries.insert(key, value) {
+                replaced += 1;
+                bytes += key_len + old.len();
+            }
+        }
+        (replaced, bytes)
     }
 }

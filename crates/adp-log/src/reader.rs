@@ -598,7 +598,14 @@ impl Sink for EventSink {
             }
         }
         match &mut self.metadata {
-            Some(existing) => existing.merge(meta),
+            Some(existing) => {
+                // A key written again replaces its entry: what the entry held was counted
+                // when it came, and is given back (a log that rewrites its task with every
+                // window holds one entry, not millions).
+                let (replaced, bytes) = existing.merge(meta);
+                let freed = bytes + replaced * crate::walk::METADATA_ENTRY_BYTES;
+                self.held = self.held.saturating_sub(freed);
+            }
             None => self.metadata = Some(meta),
         }
     }

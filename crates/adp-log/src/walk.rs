@@ -432,7 +432,7 @@ fn record_name(opcode: u8) -> &'static str {
 
 /// Bytes a parsed entry of a metadata map takes besides its key and value: the two
 /// strings' headers and allocations and the map's node, rounded up.
-const METADATA_ENTRY_BYTES: usize = 128;
+pub(crate) const METADATA_ENTRY_BYTES: usize = 128;
 
 /// The name of a metadata record and the memory its parsed map takes (the keys' and
 /// values' bytes plus [`METADATA_ENTRY_BYTES`] per entry), read from the record's length

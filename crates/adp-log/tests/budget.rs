@@ -392,3 +392,38 @@ fn a_record_over_the_record_limit_is_read_once_the_limit_is_raised() {
     let (events, _) = common::read(&bytes, &limit(4));
     assert_eq!(events.len(), 2);
 }
+
+#[test]
+fn an_adp_entry_written_again_is_counted_once() {
+    // A logger that writes its task with every window: 20 000 records of one entry hold
+    // one entry (3 MB counted before, over a 1 MiB budget).
+    let bytes = build_mcap(None, None, |w| {
+        for i in 0..20_000 {
+            let metadata = [(
+                "task".to_string(),
+                format!("pick up the red block {}", i % 7),
+            )]
+            .into_iter()
+            .collect();
+            w.write_metadata(&mcap::records::Metadata {
+                name: "adp".into(),
+                metadata,
+            })
+            .unwrap();
+        }
+    });
+    let (_, report) = common::read(&bytes, &budget(1));
+    assert!(
+        report.notes.iter().all(|n| !n.contains("budget")),
+        "{:?}",
+        report.notes
+    );
+    let (_, over) = read(&bytes, &budget(1));
+    assert_eq!(over, None);
+    let task = report.metadata.unwrap().entries["task"].clone();
+    assert_eq!(
+        task,
+        format!("pick up the red block {}", 19_999 % 7),
+        "the last one written"
+    );
+}
