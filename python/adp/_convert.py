@@ -15,9 +15,9 @@ comes here once and is converted once:
 - an array that is contiguous but not aligned for its dtype (a view such as
   ``np.frombuffer(buf, np.float32, offset=1)``): copied once into aligned memory.
 
-``None``, complex values, strings, and objects NumPy cannot turn into numbers (a list
-holding ``None``, which NumPy would turn into NaN) raise :class:`adp.InputTypeError`
-naming the argument.
+``None``, complex values, bools (a ``bool`` array or tensor, a list of bools), strings,
+and objects NumPy cannot turn into numbers (a list holding ``None``, which NumPy would
+turn into NaN) raise :class:`adp.InputTypeError` naming the argument.
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ def _torch_to_numpy(obj: Any, dtype: str) -> Any:
         return None
     target = getattr(torch, dtype)
     tensor = obj.detach()
+    if tensor.dtype == torch.bool:  # refused below with the other bool inputs
+        return tensor.cpu().numpy()
     if tensor.is_complex():  # rejected below with the other complex inputs
         return tensor.cpu().resolve_conj().numpy()
     if tensor.device.type != "cpu" or tensor.dtype != target:
@@ -53,6 +55,8 @@ def as_array(obj: Any, name: str, dtype: str) -> np.ndarray[Any, Any]:
     kind = getattr(getattr(obj, "dtype", None), "kind", None)
     if kind == "c" or isinstance(obj, complex):
         raise InputTypeError(f"{name}: expected real numbers, got complex values")
+    if kind == "b" or isinstance(obj, (bool, np.bool_)):
+        raise InputTypeError(f"{name}: expected numbers, got bools")
     if obj is None or isinstance(obj, (str, bytes)):
         raise InputTypeError(f"{name}: expected a numeric array, got {type(obj).__name__}")
     if kind is None or kind == "O":
@@ -65,7 +69,9 @@ def as_array(obj: Any, name: str, dtype: str) -> np.ndarray[Any, Any]:
                 f"{name}: expected a numeric array (numpy array, torch tensor or nested "
                 f"list), got {type(obj).__name__}: {_brief(e)}"
             ) from e
-        if probe.dtype.kind not in "biuf":
+        if probe.dtype.kind == "b":
+            raise InputTypeError(f"{name}: expected numbers, got bools")
+        if probe.dtype.kind not in "iuf":
             raise InputTypeError(
                 f"{name}: expected numbers, got {type(obj).__name__} holding "
                 f"{probe.dtype.name} values"

@@ -216,6 +216,26 @@ def test_a_bool_is_not_a_number_anywhere() -> None:
     adp.Gate().observe(np.zeros(3, np.float32))
 
 
+def test_a_bool_array_is_not_numbers(tmp_path: Path) -> None:
+    # Arrays of bools (and a 0-d bool array as a scalar) were read as 0.0 and 1.0.
+    scores = np.array([True, False, True, False])
+    logger = adp.EpisodeLogger(tmp_path / "e.mcap")
+    for call, arg in [
+        (lambda: adp.Gate("paper").step(np.zeros((8, 7), dtype=bool)), "actions"),
+        (lambda: adp.Gate().decide(np.array(True)), "delta"),
+        (lambda: adp.select(scores, 0.5), "scores"),
+        (lambda: adp.select([True, False, True, False], 0.5), "scores"),
+        (lambda: logger.chunk(np.zeros((8, 7), dtype=bool)), "actions"),
+    ]:
+        with pytest.raises(adp.InputTypeError, match=rf"{arg}: .*(bool|got ndarray)"):
+            call()
+    logger.close()
+    torch = pytest.importorskip("torch")
+    with pytest.raises(adp.InputTypeError, match=r"scores: .*bool"):
+        adp.select(torch.tensor([True, False, True, False]), 0.5)
+    assert list(adp.select(scores.astype(np.float32), 0.5)) == [0, 2]
+
+
 def test_a_source_whose_read_is_not_a_method_is_an_input_type_error() -> None:
     class NotCallable:
         read = 5

@@ -188,10 +188,15 @@ fn holds_bools(obj: &Bound<'_, PyAny>) -> bool {
         .unwrap_or(false)
 }
 
-/// Whether `obj` is a bool (`True`, `False`, `numpy.bool_`), which is no number here.
+/// Whether `obj` is a bool (`True`, `False`, `numpy.bool_`, a bool array), which is no
+/// number here.
 pub fn is_bool(obj: &Bound<'_, PyAny>) -> bool {
     if obj.is_instance_of::<PyBool>() {
         return true;
+    }
+    // A 0-d bool array (`np.array(True)`) is a bool too.
+    if let Ok(array) = obj.cast::<numpy::PyUntypedArray>() {
+        return array.dtype().kind() == b'b';
     }
     let ty = obj.get_type();
     let module = ty.module().map(|m| m.to_string()).unwrap_or_default();
