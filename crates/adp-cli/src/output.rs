@@ -541,14 +541,18 @@ impl std::fmt::Display for Unwritten {
 }
 
 /// Stdout for a run that also writes files (`--write`, `--report`, `--plot`): when its
-/// reader goes away (`adp-cli replay … --write out.mcap | head`), the rest of stdout is
-/// dropped and the run goes on, so the files asked for are still written (a run with no
-/// file outputs stops at the broken pipe instead, see [`crate::entry`]).
+/// reader goes away (`adp-cli replay … --write out.mcap | head`), or it cannot be
+/// written (`>/dev/full`), the rest of stdout is dropped and the run goes on, so the
+/// files asked for are still written; a failure is then said ([`Stdout::failure`]). A
+/// run with no file outputs stops at the broken pipe instead (see [`crate::entry`]).
 #[derive(Debug)]
 pub struct Stdout<W> {
     inner: W,
     outlive_reader: bool,
     gone: bool,
+    /// A failure other than the reader leaving (a full disk), said once the files are
+    /// written ([`Stdout::failure`]).
+    failed: Option<std::io::Error>,
 }
 
 impl<W: Write> Stdout<W> {
@@ -558,13 +562,23 @@ impl<W: Write> Stdout<W> {
             inner,
             outlive_reader,
             gone: false,
+            failed: None,
         }
+    }
+
+    /// What stdout failed with, other than its reader leaving (`>/dev/full`): the run
+    /// wrote its files, and then says this.
+    pub fn failure(&mut self) -> Option<std::io::Error> {
+        self.failed.take()
     }
 
     fn gone(&mut self, r: std::io::Result<()>) -> std::io::Result<()> {
         match r {
-            Err(e) if self.outlive_reader && e.kind() == std::io::ErrorKind::BrokenPipe => {
+            Err(e) if self.outlive_reader => {
                 self.gone = true;
+                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                    self.failed.get_or_insert(e);
+                }
                 Ok(())
             }
             r => r,

@@ -514,6 +514,32 @@ fn a_hard_linked_output_on_a_full_disk_keeps_its_old_contents() {
     }
 }
 
+#[test]
+fn a_full_stdout_still_writes_the_files_and_says_it() {
+    // `>/dev/full`: the report was lost (or an earlier one kept) with a bare
+    // "No space left on device"; the files are written and stdout is named.
+    let dir = TempDir::new("out-full-stdout");
+    let log = log_file(&dir);
+    let report = dir.path("r.jsonl");
+    let out = Command::new(env!("CARGO_BIN_EXE_adp-cli"))
+        .args(["replay", s(&log), "--report", s(&report)])
+        .stdin(Stdio::null())
+        .stdout(
+            std::fs::OpenOptions::new()
+                .write(true)
+                .open("/dev/full")
+                .unwrap(),
+        )
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("cannot write to stdout"), "{stderr}");
+    let rows = json_lines(&std::fs::read_to_string(&report).unwrap());
+    assert_eq!(rows.len(), 1);
+}
+
 /// Runs adp-cli with stderr onto `stderr` (stdout discarded); its exit code.
 fn code_with_stderr(args: &[&str], stderr: Stdio) -> i32 {
     let status = Command::new(env!("CARGO_BIN_EXE_adp-cli"))

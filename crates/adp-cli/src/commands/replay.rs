@@ -263,7 +263,10 @@ fn one(
         Format::Json | Format::Csv => diag_text!("{}", escape_lines(&summary::audit(&report))),
     }
     out.flush()?;
-    drop(out);
+    let stdout_failure = out
+        .into_inner()
+        .map_err(|e| e.into_error())
+        .map(|mut stdout| stdout.failure())?;
     diag_text!("{}", escape_lines(&diagnostics(&label, &report)));
     if let (Some(pending), Some(p)) = (outputs.plot.take(), &plot) {
         let shown = pending.path().display().to_string();
@@ -276,6 +279,9 @@ fn one(
     if let Some(pending) = outputs.report.take() {
         output::write_reports(pending, &[options.report(&label, &report)])?;
         reported.set(true);
+    }
+    if let Some(e) = stdout_failure {
+        return Err(anyhow::Error::from(e).context("cannot write to stdout"));
     }
     Ok(report.outcome())
 }
