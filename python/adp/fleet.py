@@ -210,7 +210,7 @@ def _extensions(file_extensions: Any, name: str = "file_extensions") -> tuple[st
     """``file_extensions`` as a tuple of names: a ``str`` is one extension (``"mcap"``),
     never its characters."""
     if isinstance(file_extensions, str):
-        return (file_extensions,)
+        file_extensions = (file_extensions,)
     if not isinstance(file_extensions, Iterable) or isinstance(file_extensions, (bytes, bytearray)):
         raise InputTypeError(
             f"{name}: expected an extension such as 'mcap' or a list of them, "
@@ -223,6 +223,14 @@ def _extensions(file_extensions: Any, name: str = "file_extensions") -> tuple[st
                 f"{name}: expected extensions as str such as 'mcap', got a "
                 f"{type(e).__name__} in the list"
             )
+    # ".mcap" (pathlib's suffix) means "mcap"; an audit that can match no file is refused.
+    out = tuple(e.lstrip(".") for e in out)
+    if not out or not all(out):
+        raise InvalidValueError(
+            f"{name}: expected extensions such as 'mcap' or '.mcap', got {list(file_extensions)!r}"[
+                :300
+            ]
+        )
     return out
 
 

@@ -220,6 +220,12 @@ def test_one_extension_may_be_given_as_a_str(tmp_path: Path) -> None:
     for bad in [[1], 5, b"mcap", ["mcap", None]]:
         with pytest.raises(adp.InputTypeError, match="file_extensions"):
             adp.fleet.audit_files(tmp_path, file_extensions=bad)
+    # pathlib's spelling, with its dot, is the same extension; one that can match
+    # nothing is refused rather than an audit of no file.
+    assert names(adp.fleet.audit_files(tmp_path, file_extensions=".mcap"), tmp_path) == ["x.mcap"]
+    for empty in ["", [], ["."]]:
+        with pytest.raises(adp.InvalidValueError, match="file_extensions"):
+            adp.fleet.audit_files(tmp_path, file_extensions=empty)
 
 
 HOSTILE = "pick\x1b[2J\x1b]0;T\x07\r\nMISMATCH\u202e"

@@ -450,7 +450,13 @@ def test_an_existing_log_is_refused_unless_overwrite(tmp_path: Path) -> None:
     with pytest.raises(adp.InputTypeError, match="overwrite: expected a bool, got str"):
         kit.Episode(adp.Gate("official"), logger=path, overwrite="yes")  # type: ignore[arg-type]
     assert path.read_bytes() == before
-    second = run(0.05, overwrite=True)
+    # A refused episode leaves the caller's gate as it was.
+    busy = adp.Gate("paper")
+    busy.step(np.full((8, 7), 0.01))
+    with pytest.raises(adp.LogError):
+        kit.Episode(busy, logger=path)
+    assert len(busy.history) == 1
+    second = run(0.05, overwrite=np.True_)  # as EpisodeLogger takes it
     r = replayed(path)  # the new run's motion, not the first's
     assert r.decisions[0].delta == second.decisions[0].delta == pytest.approx(0.4)
     assert first.decisions[0].delta == pytest.approx(0.08)

@@ -1,4 +1,4 @@
-//! SIGINT, SIGTERM and SIGHUP: the outputs' temporary files are removed, then the
+//! SIGINT, SIGTERM, SIGHUP and SIGXFSZ: the outputs' temporary files are removed, then the
 //! process ends as the signal would have ended it (so a shell sees `130` for Ctrl-C).
 //!
 //! Only the `adp-cli` binary installs this ([`install`] in `main`); a host process that
@@ -14,9 +14,10 @@
 pub fn install() {
     #[cfg(unix)]
     {
-        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM, SIGXFSZ};
         use signal_hook::iterator::Signals;
-        let Ok(mut signals) = Signals::new([SIGINT, SIGTERM, SIGHUP]) else {
+        // SIGXFSZ: an output past the file size limit (`ulimit -f`).
+        let Ok(mut signals) = Signals::new([SIGINT, SIGTERM, SIGHUP, SIGXFSZ]) else {
             return;
         };
         let _ = std::thread::Builder::new()

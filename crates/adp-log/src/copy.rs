@@ -279,7 +279,7 @@ impl<W: Write + Seek> Sink for CopySink<W> {
             return true; // parsed, written and dropped: held one record at a time
         }
         self.fail(Error::OverBudget(format!(
-            "the metadata record {} at byte {at} ({cost} bytes parsed) goes over the copy's \
+            "the metadata record {} at byte {at} (about {cost} bytes once parsed) goes over the copy's \
              memory budget of {} MiB; raise it with --max-memory MIB if the log is meant to \
              be so",
             crate::text::short(name),

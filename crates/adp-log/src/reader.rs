@@ -578,7 +578,10 @@ impl Sink for EventSink {
         }
         // The adp metadata is kept whole (merged record after record): counted.
         self.hold(cost, || {
-            format!("the metadata record {METADATA_NAME} at byte {at} ({cost} bytes parsed)")
+            format!(
+                "the metadata record {METADATA_NAME} at byte {at} (about {cost} bytes once \
+                 parsed: its entries and 128 bytes for each)"
+            )
         })
     }
 

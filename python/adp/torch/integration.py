@@ -611,10 +611,12 @@ class _Log:
             log.logger.close()
 
 
-def check_overwrite(overwrite: Any) -> None:
-    """Raises :class:`adp.InputTypeError` unless ``overwrite`` is a bool."""
-    if not isinstance(overwrite, bool):
+def check_overwrite(overwrite: Any) -> bool:
+    """``overwrite`` as a bool (``True``/``False`` or ``numpy.bool_``, as
+    :class:`adp.EpisodeLogger` takes it); raises :class:`adp.InputTypeError` otherwise."""
+    if not isinstance(overwrite, (bool, np.bool_)):
         raise InputTypeError(f"overwrite: expected a bool, got {type(overwrite).__name__}")
+    return bool(overwrite)
 
 
 def _open_logger(
@@ -681,8 +683,7 @@ class Episode:
             raise InputTypeError(f"gate: expected an adp.Gate, got {type(gate).__name__}")
         if task is not None and not isinstance(task, str):
             raise InputTypeError(f"task: expected a string, got {type(task).__name__}")
-        check_overwrite(overwrite)
-        gate.reset()
+        overwrite = check_overwrite(overwrite)
         self.gate = gate
         self.task = task
         self.source: str = str(gate.config["source"])
@@ -697,6 +698,9 @@ class Episode:
         if logger is not None:
             self._log = _Log(_open_logger(logger, gate, task, metadata, overwrite))
             self._finalizer = weakref.finalize(self, _Log.finish, self._log, self._window)
+        # Only once the episode can start (its log opened): a refused one leaves the
+        # caller's gate as it was.
+        gate.reset()
 
     @property
     def started(self) -> bool:

@@ -19,10 +19,22 @@
 use std::borrow::Cow;
 use std::fmt::Write as _;
 
-/// Whether `c` is shown escaped: C0 and C1 controls, DEL, and the bidirectional
-/// embedding, override and isolate characters (which reorder what follows them).
+/// Whether `c` is shown escaped: C0 and C1 controls, DEL, the bidirectional
+/// embedding, override and isolate characters and marks (which reorder what follows
+/// them: U+200E, U+200F, U+061C), and the line and paragraph separators (U+2028,
+/// U+2029, which split a line for some readers).
 fn unsafe_char(c: char) -> bool {
-    c.is_control() || matches!(c, '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}')
+    c.is_control()
+        || matches!(
+            c,
+            '\u{202a}'..='\u{202e}'
+                | '\u{2066}'..='\u{2069}'
+                | '\u{200e}'
+                | '\u{200f}'
+                | '\u{061c}'
+                | '\u{2028}'
+                | '\u{2029}'
+        )
 }
 
 fn escaped(s: &str, keep_newlines: bool) -> Cow<'_, str> {
@@ -78,6 +90,9 @@ mod tests {
         }
         assert_eq!(escape("\u{9b}31m"), "\\x9b31m");
         assert_eq!(escape("a\u{202e}b"), "a\\u{202e}b");
+        for mark in ['\u{200e}', '\u{200f}', '\u{061c}', '\u{2028}', '\u{2029}'] {
+            assert!(unsafe_char(mark), "{mark:?}");
+        }
         assert_eq!(
             escape_lines("\x1b]0;title\x07\r\n"),
             "\\x1b]0;title\\x07\\r\n"
