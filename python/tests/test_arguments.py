@@ -226,6 +226,10 @@ def test_a_bool_array_is_not_numbers(tmp_path: Path) -> None:
         (lambda: adp.select(scores, 0.5), "scores"),
         (lambda: adp.select([True, False, True, False], 0.5), "scores"),
         (lambda: logger.chunk(np.zeros((8, 7), dtype=bool)), "actions"),
+        (lambda: adp.Gate().decide(np.array(True, dtype=object)), "delta"),
+        (lambda: adp.keep_count(np.array(True, dtype=object), 10), "ratio"),
+        (lambda: adp.Gate().observe(np.array([True, 0.0, 0.0], dtype=object)), "position"),
+        (lambda: logger.pose(np.array([0.0, True, 0.0], dtype=object)), "position"),
     ]:
         with pytest.raises(adp.InputTypeError, match=rf"{arg}: .*(bool|got ndarray)"):
             call()

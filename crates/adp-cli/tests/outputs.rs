@@ -469,6 +469,40 @@ fn an_output_whose_reader_leaves_early_is_a_failure_not_success() {
         assert_eq!(r.code, 2, "{flag}: {}", r.stderr);
         assert!(r.stderr.contains("cannot write"), "{flag}: {}", r.stderr);
     }
+    // A report of 150 rows into a pipe read for 100 bytes: a failure, said once; the
+    // report is not opened again for failed rows (with no reader left, that open would
+    // wait for ever: the harness's timeout ends a regression).
+    let small = log_file(&dir);
+    let inputs: Vec<PathBuf> = (0..150)
+        .map(|i| {
+            let p = dir.path(&format!("e{i}.mcap"));
+            std::fs::hard_link(&small, &p).unwrap();
+            p
+        })
+        .collect();
+    let fifo = dir.path("report.jsonl");
+    mkfifo(&fifo);
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            let mut first = [0u8; 100];
+            std::fs::File::open(fifo)
+                .unwrap()
+                .read_exact(&mut first)
+                .unwrap();
+        })
+    };
+    let mut args = vec![
+        "replay".to_string(),
+        "--report".into(),
+        s(&fifo).into(),
+        "--json".into(),
+    ];
+    args.extend(inputs.iter().map(|p| s(p).to_string()));
+    let r = run(&args);
+    reader.join().unwrap();
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("cannot write"), "{}", r.stderr);
 }
 
 #[test]

@@ -181,7 +181,17 @@ fn holds_bools(obj: &Bound<'_, PyAny>) -> bool {
         return tuple.iter().any(|item| is_bool(&item));
     }
     if let Ok(array) = obj.cast::<numpy::PyUntypedArray>() {
-        return array.dtype().kind() == b'b';
+        if array.dtype().kind() != b'O' {
+            return array.dtype().kind() == b'b';
+        }
+        // An object array: its items, as a list's.
+        return obj
+            .call_method0("ravel")
+            .and_then(|flat| {
+                flat.try_iter()
+                    .map(|items| items.flatten().any(|i| is_bool(&i)))
+            })
+            .unwrap_or(false);
     }
     obj.try_iter()
         .map(|items| items.flatten().any(|item| is_bool(&item)))
@@ -194,9 +204,14 @@ pub fn is_bool(obj: &Bound<'_, PyAny>) -> bool {
     if obj.is_instance_of::<PyBool>() {
         return true;
     }
-    // A 0-d bool array (`np.array(True)`) is a bool too.
+    // A 0-d bool array (`np.array(True)`, or of dtype object holding a bool) is a
+    // bool too.
     if let Ok(array) = obj.cast::<numpy::PyUntypedArray>() {
-        return array.dtype().kind() == b'b';
+        return match array.dtype().kind() {
+            b'b' => true,
+            b'O' if array.ndim() == 0 => obj.call_method0("item").is_ok_and(|i| is_bool(&i)),
+            _ => false,
+        };
     }
     let ty = obj.get_type();
     let module = ty.module().map(|m| m.to_string()).unwrap_or_default();

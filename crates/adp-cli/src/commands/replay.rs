@@ -105,7 +105,9 @@ fn inputs(args: &ReplayArgs) -> Vec<Named<'_>> {
     inputs
 }
 
-/// The run; `reported` is set once `--report` is written.
+/// The run; `reported` is set once `--report` is being written (a failure writing it
+/// is the run's error, and the report is not tried again: a pipe whose reader left
+/// would be waited on for ever).
 fn replay_files(args: &ReplayArgs, reported: &Cell<bool>) -> Result<Outcome> {
     let outputs: Vec<Named<'_>> = [
         ("--write", &args.write),
@@ -129,6 +131,9 @@ fn replay_files(args: &ReplayArgs, reported: &Cell<bool>) -> Result<Outcome> {
     }
     one(args, &options, &args.files[0], reported)
 }
+
+/// The context of a failure to write stdout (a full disk: `>/dev/full`).
+const STDOUT: &str = "cannot write to stdout";
 
 /// Refuses an input that is not a regular file (a pipe, `/dev/stdin`, a device) named
 /// more than once: its bytes can be read once, and two readers would split them.
@@ -240,8 +245,8 @@ fn one(
             // The row of a file that could not be replayed, as with several inputs.
             if let Some(pending) = outputs.report.take() {
                 let row = EpisodeReport::of_error(&label, &format!("{e:#}"), damage.as_deref());
+                reported.set(true); // written, or its own failure said: never retried
                 output::write_reports(pending, &[row])?;
-                reported.set(true);
             }
             if damage.is_some() {
                 // Damaged, not bad input: exit 3, as for a log whose intact part replayed.
@@ -277,11 +282,11 @@ fn one(
         output::write_copy(&input, pending, c.0, options.read.max_memory)?;
     }
     if let Some(pending) = outputs.report.take() {
-        output::write_reports(pending, &[options.report(&label, &report)])?;
         reported.set(true);
+        output::write_reports(pending, &[options.report(&label, &report)])?;
     }
     if let Some(e) = stdout_failure {
-        return Err(anyhow::Error::from(e).context("cannot write to stdout"));
+        return Err(anyhow::Error::from(e).context(STDOUT));
     }
     Ok(report.outcome())
 }
@@ -365,12 +370,12 @@ fn many(args: &ReplayArgs, options: &ReplayOptions, reported: &Cell<bool>) -> Re
         })
         .collect();
     if let Some(pending) = report_out {
-        output::write_reports(pending, &reports)?;
         reported.set(true);
+        output::write_reports(pending, &reports)?;
     }
     let mut out = BufWriter::new(std::io::stdout().lock());
     if format == Format::Csv {
-        writeln!(out, "{}", csv::header(true))?;
+        writeln!(out, "{}", csv::header(true)).context(STDOUT)?;
     }
     let mut outcome = Outcome::Success;
     for d in &done {
@@ -387,7 +392,7 @@ fn many(args: &ReplayArgs, options: &ReplayOptions, reported: &Cell<bool>) -> Re
                 }
             }
         }
-        out.write_all(&d.rendered)?;
+        out.write_all(&d.rendered).context(STDOUT)?;
     }
     if format == Format::Table {
         let rows: Vec<FileRow<'_>> = done
@@ -400,7 +405,8 @@ fn many(args: &ReplayArgs, options: &ReplayOptions, reported: &Cell<bool>) -> Re
             .collect();
         let episodes: Vec<_> = reports.into_iter().map(|r| r.episode).collect();
         let text = summary::files_summary(&rows, &episodes, options);
-        out.write_all(escape_lines(&text).as_bytes())?;
+        out.write_all(escape_lines(&text).as_bytes())
+            .context(STDOUT)?;
         for d in &done {
             if let Some(text) = d
                 .result
@@ -408,10 +414,10 @@ fn many(args: &ReplayArgs, options: &ReplayOptions, reported: &Cell<bool>) -> Re
                 .ok()
                 .and_then(|r| disagreement(&d.label, r))
             {
-                write!(out, "\n{text}")?;
+                write!(out, "\n{text}").context(STDOUT)?;
             }
         }
     }
-    out.flush()?;
+    out.flush().context(STDOUT)?;
     Ok(outcome)
 }
