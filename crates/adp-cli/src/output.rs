@@ -247,26 +247,15 @@ fn standard_stream(_meta: &Metadata) -> Option<File> {
 pub fn is_standard_stream(path: &Path) -> bool {
     #[cfg(unix)]
     {
-        use std::os::fd::AsFd;
-        use std::os::unix::fs::MetadataExt;
+        use std::os::unix::fs::{FileTypeExt, MetadataExt};
         let Ok(target) = std::fs::metadata(path) else {
             return false;
         };
-        let same = |fd: std::io::Result<std::os::fd::OwnedFd>| {
-            fd.ok().map(File::from).is_some_and(|f| {
-                f.metadata()
-                    .is_ok_and(|m| m.dev() == target.dev() && m.ino() == target.ino())
-            })
-        };
         // `/dev/null` (the device, by any name) keeps nothing: a copy there mixes with
         // nothing, whatever else is redirected to it.
-        let null = std::fs::metadata("/dev/null").is_ok_and(|n| {
-            use std::os::unix::fs::FileTypeExt;
-            target.file_type().is_char_device() && n.rdev() == target.rdev()
-        });
-        !null
-            && (same(std::io::stdout().as_fd().try_clone_to_owned())
-                || same(std::io::stderr().as_fd().try_clone_to_owned()))
+        let null = std::fs::metadata("/dev/null")
+            .is_ok_and(|n| target.file_type().is_char_device() && n.rdev() == target.rdev());
+        !null && standard_stream(&target).is_some()
     }
     #[cfg(not(unix))]
     {

@@ -479,6 +479,9 @@ impl Sink for EventSink {
                 }
             }
             early_errors = early_messages;
+            // Their times were held while the channel was unknown; the invalid chunks
+            // pushed now are the reorder window's to count.
+            self.held = self.held.saturating_sub(8 * times.len());
         } else if let Some(count) = early.map(|times| times.len()) {
             self.note(format!(
                 "{count} messages on {} came before its channel record and were skipped",

@@ -99,6 +99,14 @@ pub fn open_file(path: &Path) -> Result<File> {
     Ok(file)
 }
 
+/// The length of a regular file, from its metadata; `None` for anything else (a pipe, a
+/// device, a stream of unknown length) and when there is none.
+pub fn regular_len(meta: std::io::Result<std::fs::Metadata>) -> Option<u64> {
+    meta.ok()
+        .filter(std::fs::Metadata::is_file)
+        .map(|m| m.len())
+}
+
 /// Whether `file` is a regular file (which can be read again from its start).
 pub fn rewindable(file: &File) -> bool {
     file.metadata().is_ok_and(|m| m.is_file())
@@ -128,12 +136,7 @@ impl LogSource {
     /// The size of a file, for a progress bar (0 when unknown).
     pub(crate) fn size(&self) -> u64 {
         match self {
-            LogSource::Path(p) => std::fs::metadata(p).map(|m| m.len()).unwrap_or(0),
-            LogSource::File { file, .. } => file
-                .metadata()
-                .ok()
-                .filter(std::fs::Metadata::is_file)
-                .map_or(0, |m| m.len()),
+            LogSource::Path(_) | LogSource::File { .. } => self.regular_size().unwrap_or(0),
             _ => 0,
         }
     }
@@ -192,12 +195,11 @@ impl LogSource {
 
     /// The length of a regular file or of bytes in memory; `None` for a stream.
     fn regular_size(&self) -> Option<u64> {
-        let regular = |m: std::fs::Metadata| m.is_file().then_some(m.len());
         match self {
             LogSource::Bytes(b) => Some(b.len() as u64),
             LogSource::Stream(_) => None,
-            LogSource::File { file, .. } => file.metadata().ok().and_then(regular),
-            LogSource::Path(p) => std::fs::metadata(p).ok().and_then(regular),
+            LogSource::File { file, .. } => regular_len(file.metadata()),
+            LogSource::Path(p) => regular_len(std::fs::metadata(p)),
         }
     }
 }

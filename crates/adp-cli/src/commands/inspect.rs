@@ -7,7 +7,7 @@ use std::io::Write;
 use adp_log::{ChannelUse, EndReason, Ending, ReadReport};
 use anyhow::{Context, Result, bail};
 
-use adp_replay::source::open_file;
+use adp_replay::source::{open_file, regular_len};
 use adp_replay::{Integrity, Outcome};
 
 use crate::cli::InspectArgs;
@@ -18,11 +18,7 @@ pub fn run(args: &InspectArgs) -> Result<Outcome> {
     let options = args.topics.read_options()?;
     // Opened once (a named pipe cannot be opened twice).
     let file = open_file(&args.file)?;
-    let size = file
-        .metadata()
-        .ok()
-        .filter(|m| m.is_file())
-        .map(|m| m.len());
+    let size = regular_len(file.metadata());
     let report = adp_log::inspect_reader(file, &options.for_input(size))
         .with_context(|| format!("cannot inspect {}", args.file.display()))?;
     if let Some(Ending::EndedEarly(e)) = &report.ending {
